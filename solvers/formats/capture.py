@@ -196,6 +196,10 @@ class Actor(ValueEquality):
         Points the 2D tracker follows between keyframes.
     extra : dict
         Unknown fields, written back unchanged.
+    annotation_sigma_px : float or None
+        How precisely the keyframe points were placed (pixels, one standard
+        deviation); None: the solvers assume 2 px (points clicked by hand).
+        0 declares exact annotations (generated scenes).
     """
 
     name: str
@@ -207,6 +211,7 @@ class Actor(ValueEquality):
     contacts: list = dc_field(default_factory=list)
     track_points: list = dc_field(default_factory=list)
     extra: dict = dc_field(default_factory=dict)
+    annotation_sigma_px: float | None = None
 
     @property
     def frames(self):

@@ -82,6 +82,8 @@ def _actor_to_dict(a):
         "contacts": contacts,
         "track_points": list(a.track_points),
     }
+    if a.annotation_sigma_px is not None:
+        known["annotation_sigma_px"] = float(a.annotation_sigma_px)
     return _merge(known, a.extra)
 
 

@@ -22,7 +22,7 @@ __all__ = ["parse_capture", "check_format"]
 _TOP = ("format", "video", "camera", "actors")
 _VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end")
 _ACTOR = ("name", "mass_kg", "height_m", "keyframes", "observations", "bone_directions",
-          "contacts", "track_points")
+          "contacts", "track_points", "annotation_sigma_px")
 _FORMATS = {"videomocap.capture/1": "capture", "videomocap.result/1": "result"}
 
 
@@ -198,7 +198,14 @@ def _parse_actor(value, path, video):
     contacts = [_parse_contact(c, item(field(path, "contacts"), i), video)
                 for i, c in enumerate(get_list(obj.get("contacts", []), field(path, "contacts")))]
     track = _parse_track_points(obj.get("track_points", []), field(path, "track_points"))
-    return Actor(name, mass, height, keyframes, obs, dirs, contacts, track, extra_fields(obj, _ACTOR))
+    sigma = obj.get("annotation_sigma_px")
+    if sigma is not None:
+        sigma = get_number(sigma, field(path, "annotation_sigma_px"))
+        if sigma < 0:
+            raise DocumentError(field(path, "annotation_sigma_px"),
+                                f"expected a non-negative number of pixels, got {show(sigma)}")
+    return Actor(name, mass, height, keyframes, obs, dirs, contacts, track, extra_fields(obj, _ACTOR),
+                 annotation_sigma_px=sigma)
 
 
 def parse_capture(doc, base_dir="."):

@@ -26,7 +26,7 @@ from ..skeleton.ik import inverse_kinematics
 from .lm import least_squares
 from .problem import BONE_GROUP, N_GROUPS
 
-__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "initial_q"]
+__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "initial_q", "pose_prior", "POSE_PRIOR_DEG"]
 
 N_POINTS = len(names.POINTS)
 N_BONES = len(names.BONES)
@@ -41,6 +41,28 @@ SIGMA_PROTRACT = 0.1
 # flexion trade off.  The inverse kinematics puts the trunk's lean in the
 # pelvis (back.flex = 0); the fit keeps that convention.
 SIGMA_BACK_FLEX = 0.01
+# Pose prior: dofs whose range in everyday and athletic motion is small (head
+# and neck against the thorax, the spine's twist and side bend, the thighs'
+# twist, the feet's toe-out) are pulled to the rest pose.  With 36 image rows
+# for 37 coordinates per keyframe the annotation noise otherwise goes into
+# them: a head nodding 30 degrees towards the camera fits 2 px of noise as
+# well as the true pose.  Standard deviation in degrees at 1 px of annotation
+# noise; the image term is in pixels, so at sigma px the prior's width is this
+# divided by sigma (:func:`pose_prior`), and exact annotations get none.
+POSE_PRIOR_DEG = {name: 16.0 for name in (
+    "head.nod", "neck.flex", "neck.bend", "neck.twist", "back.twist", "back.bend",
+    "femur.L.twist", "femur.R.twist", "metatarsal.L.toe_out", "metatarsal.R.toe_out")}
+
+
+def pose_prior(annotation_sigma_px):
+    """Widths (degrees) of the pose prior for annotations good to ``annotation_sigma_px``.
+
+    Returns ``{}`` (no prior) for exact annotations.
+    """
+    s = float(annotation_sigma_px)
+    if not s > 0:
+        return {}
+    return {name: deg / s for name, deg in POSE_PRIOR_DEG.items()}
 _PROT_L = DOF_NAMES.index("clavicle.L.protract")
 _PROT_R = DOF_NAMES.index("clavicle.R.protract")
 
@@ -97,7 +119,7 @@ def initial_q(X):
 
 
 def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upper=None,
-                 ftol=1e-9, atol=1e-8, limits=True):
+                 ftol=1e-9, atol=1e-8, limits=True, pose_prior=None):
     """Minimise the energy over generalised coordinates and shared parameters.
 
     Parameters
@@ -110,6 +132,9 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
         Bounds of the shared parameters.
     limits : bool
         Keep the joints within their limits (bounds); False leaves them free.
+    pose_prior : dict of str to float, optional
+        Standard deviation (degrees) of the pull of each named dof to the rest
+        pose (see :func:`pose_prior`); default none.
 
     Returns
     -------
@@ -127,6 +152,10 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
     w_dof = np.full(N_DOFS, 1.0 / SIGMA_Q ** 2)
     w_dof[DOF_NAMES.index("back.flex")] = 1.0 / SIGMA_BACK_FLEX ** 2
     w_anchor = np.tile(w_dof, K)
+    w_pose = np.zeros(N_DOFS)
+    for name, deg in (pose_prior or {}).items():
+        w_pose[DOF_NAMES.index(name)] = 1.0 / np.deg2rad(deg) ** 2
+    w_pose = np.tile(w_pose, K)
 
     def fun(x, normal):
         q = x[:nq].reshape(K, N_DOFS)
@@ -134,7 +163,9 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
         L = np.exp(s[lsl])[BONE_GROUP]
         dq = (q - q_anchor).ravel()
         dp = (q[:, _PROT_L] - q[:, _PROT_R]) / SIGMA_PROTRACT
-        anchor = 0.5 * float(np.sum(w_anchor * dq * dq)) + 0.5 * float(dp @ dp)
+        qf = q.ravel()
+        anchor = (0.5 * float(np.sum(w_anchor * dq * dq)) + 0.5 * float(dp @ dp)
+                  + 0.5 * float(np.sum(w_pose * qf * qf)))
         if not normal:
             return energy.cost(fk_points(q, L), s) + anchor
         X, JX = fk_with_jacobian(q, L)
@@ -145,8 +176,8 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
             dXds[:, :, lsl.start + g] = JL[:, :, BONE_GROUP == g].sum(axis=-1)
         cost, g_, A = energy.normal_equations(X, JX[:, :, :N_DOFS], dXds, s)
         idx = np.arange(nq)
-        A[idx, idx] += w_anchor
-        g_[:nq] += w_anchor * dq
+        A[idx, idx] += w_anchor + w_pose
+        g_[:nq] += w_anchor * dq + w_pose * qf
         iL = np.arange(K) * N_DOFS + _PROT_L
         iR = np.arange(K) * N_DOFS + _PROT_R
         wp = 1.0 / SIGMA_PROTRACT

@@ -15,7 +15,7 @@ from .. import names
 from ..formats import DocumentError
 
 __all__ = ["HINT_NONE", "HINT_CHILD_FARTHER", "HINT_CHILD_NEARER", "HINT_PARALLEL", "HINT_CODES",
-           "MIN_POINTS", "GroundContact", "StationaryContact", "DistanceContact",
+           "MIN_POINTS", "DEFAULT_ANNOTATION_SIGMA_PX", "GroundContact", "StationaryContact", "DistanceContact",
            "KeyframeProblem", "build_problem", "LENGTH_GROUPS", "BONE_GROUP", "N_GROUPS"]
 
 # Hint codes: the sign of dZ = depth(child) - depth(parent), or "parallel".
@@ -25,6 +25,9 @@ HINT_CHILD_NEARER = -1      # "child_closer"
 HINT_PARALLEL = 2
 HINT_CODES = {"parent_closer": HINT_CHILD_FARTHER, "child_closer": HINT_CHILD_NEARER,
               "parallel": HINT_PARALLEL}
+
+# Points clicked by hand on a video frame (pixels, one standard deviation).
+DEFAULT_ANNOTATION_SIGMA_PX = 2.0
 
 # Fewer points than this leave a keyframe's pose to the priors.
 MIN_POINTS = 5
@@ -109,6 +112,9 @@ class KeyframeProblem:
         The camera's pose differs between keyframes.
     warnings : list of str
         Problems found in the input that the solve can live with.
+    annotation_sigma_px : float
+        Assumed precision of the annotated points (pixels; the actor's
+        ``annotation_sigma_px``, default :data:`DEFAULT_ANNOTATION_SIGMA_PX`).
     """
 
     frames: np.ndarray
@@ -127,6 +133,7 @@ class KeyframeProblem:
     distance: list = field(default_factory=list)
     moving: bool = False
     warnings: list = field(default_factory=list)
+    annotation_sigma_px: float = 2.0
 
     @property
     def K(self):
@@ -291,4 +298,6 @@ def build_problem(capture, actor_index=0):
         image_size=(int(capture.video.width), int(capture.video.height)),
         height_m=None if actor.height_m is None else float(actor.height_m),
         mass_kg=float(actor.mass_kg), ground=ground, stationary=stationary, distance=distance,
-        moving=moving, warnings=warnings)
+        moving=moving, warnings=warnings,
+        annotation_sigma_px=(DEFAULT_ANNOTATION_SIGMA_PX if actor.annotation_sigma_px is None
+                             else float(actor.annotation_sigma_px)))

@@ -48,6 +48,11 @@ CHAINS = (
     ("arm.L", ("clavicle.L", "humerus.L", "radius.L")),
     ("arm.R", ("clavicle.R", "humerus.R", "radius.R")),
 )
+# Chains scored in one batch (one inverse-kinematics call): given the trunk,
+# the head's and the legs' joint angles and scores do not depend on each
+# other's signs, so choosing them together is choosing them in turn.  The arms
+# are not independent (the shoulder line turns the thorax), so each goes alone.
+CHAIN_GROUPS = (("trunk",), ("head", "leg.L", "leg.R"), ("arm.L",), ("arm.R",))
 # bones built parent first after the hips
 _ORDER = [b for b in names.BONES if not b.startswith("pelvis.")]
 # default directions (camera frame, y down) for points that are not annotated
@@ -274,26 +279,33 @@ def choose_signs(rays, observed, root_depth, lengths, hints, ground_fn=None, swe
     keys_all = np.arange(K)
     _, X, free = evaluate(keys_all, choice, scored=False)
     free[:, _B["pelvis.R"]] = False
-    chains = [(name, [_B[b] for b in bones]) for name, bones in CHAINS]
+    chains = {name: [_B[b] for b in bones] for name, bones in CHAINS}
     for _ in range(sweeps if free.any() else 0):
-        for _, idx in chains:
-            keys, cands = [], []
-            for k in range(K):
-                fb = [i for i in idx if free[k, i]]
-                if not fb:
-                    continue
-                for combo in product((1, -1), repeat=len(fb)):
-                    s = choice[k].copy()
-                    s[fb] = combo
-                    keys.append(k)
-                    cands.append(s)
+        for group in CHAIN_GROUPS:
+            keys, cands, tags = [], [], []
+            for c, name in enumerate(group):
+                idx = chains[name]
+                for k in range(K):
+                    fb = [i for i in idx if free[k, i]]
+                    if not fb:
+                        continue
+                    for combo in product((1, -1), repeat=len(fb)):
+                        s = choice[k].copy()
+                        s[fb] = combo
+                        keys.append(k)
+                        cands.append(s)
+                        tags.append(c)
             if not keys:
                 continue
-            keys = np.array(keys)
+            keys, tags = np.array(keys), np.array(tags)
             sc, _, _ = evaluate(keys, np.array(cands))
-            for k in np.unique(keys):
-                m = np.flatnonzero(keys == k)
-                choice[k] = cands[m[np.argmin(sc[m])]]
+            new = choice.copy()
+            for c, name in enumerate(group):
+                idx = chains[name]
+                for k in np.unique(keys[tags == c]):
+                    m = np.flatnonzero((keys == k) & (tags == c))
+                    new[k, idx] = cands[m[np.argmin(sc[m])]][idx]
+            choice = new
         _, X, free = evaluate(keys_all, choice, scored=False)
         free[:, _B["pelvis.R"]] = False
     ambiguous = {}

@@ -17,7 +17,7 @@ from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, N_DOFS
 from ..blas_threads import single_blas_thread
 from .camera import CameraModel, static_rotation
 from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, Energy, Weights, standing_height_groups
-from .fit import fit_skeleton, initial_q
+from .fit import fit_skeleton, initial_q, pose_prior
 from .problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL
 from .signfree import normalized_rays, pair_depth_factors, solve_sign_free
 from .signs import build_points, choose_signs, search_depths
@@ -284,7 +284,8 @@ def _solve(problem, weights, log):
     shared0 = np.concatenate([np.log(sf.group_lengths), cam_params, soles0, [sf.log_scale], dist0])
     energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f0)
     q0 = initial_q(Xw)
-    q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS)
+    q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
+                                  pose_prior=pose_prior(problem.annotation_sigma_px))
     iterations = res.iterations
     t0 = tick("refine", t0)
 

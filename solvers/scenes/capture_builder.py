@@ -199,7 +199,7 @@ def _track_point_list(track_points):
 def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, track_points=None,
                  known_focal=True, extrinsics="known", seed=0, video_path=None,
                  bone_direction_fraction=1.0, parallel_threshold_m=0.02, drop_hidden=False,
-                 track_noise_px=None, known_height=True, actor_name="athlete"):
+                 track_noise_px=None, known_height=True, actor_name="athlete", declare_noise=False):
     """Annotate a motion seen by a camera as a user would, and keep the ground truth.
 
     Parameters
@@ -242,6 +242,9 @@ def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, tr
     known_height : bool
         Write the motion's height (``height_m``); False writes ``null``.
     actor_name : str
+    declare_noise : bool
+        Write ``noise_px`` as the actor's ``annotation_sigma_px`` (how precise
+        the annotations are); False leaves the solvers' default (2 px).
 
     Returns
     -------
@@ -320,6 +323,8 @@ def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, tr
              "keyframes": [int(k) for k in kf], "observations": observations,
              "bone_directions": directions, "contacts": contacts,
              "track_points": _track_point_list(track_points)}
+    if declare_noise:
+        actor["annotation_sigma_px"] = float(noise_px)
     capture = {"format": CAPTURE_FORMAT, "video": video,
                "camera": _camera_doc(camera, frames, bool(known_focal), extrinsics),
                "actors": [actor]}

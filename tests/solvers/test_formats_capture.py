@@ -110,6 +110,16 @@ def test_round_trip_is_exact_and_plain_json():
     assert changed != first
 
 
+def test_annotation_precision_is_optional_and_round_trips():
+    d = example_capture_doc()
+    assert parse_capture(d).actors[0].annotation_sigma_px is None
+    assert "annotation_sigma_px" not in capture_to_dict(parse_capture(d))["actors"][0]
+    actor(d)["annotation_sigma_px"] = 0.0
+    a = parse_capture(d).actors[0]
+    assert a.annotation_sigma_px == 0.0
+    assert capture_to_dict(parse_capture(d))["actors"][0]["annotation_sigma_px"] == 0.0
+
+
 def test_unknown_fields_are_kept_for_forward_compatibility():
     d = example_capture_doc()
     d["made_by"] = "videomocap 1.2"
@@ -177,6 +187,10 @@ CASES = [
      'camera.extrinsics["static"].R', "determinant is -1"),
     ("R-shape", lambda d: d["camera"]["extrinsics"]["static"].update(R=[[1, 0], [0, 1]]),
      'camera.extrinsics["static"].R', "3x3"),
+    ("sigma-negative", lambda d: d["actors"][0].update(annotation_sigma_px=-1.0),
+     "actors[0].annotation_sigma_px", "non-negative number of pixels"),
+    ("sigma-text", lambda d: d["actors"][0].update(annotation_sigma_px="2px"),
+     "actors[0].annotation_sigma_px", "finite number"),
     ("R-nan", lambda d: d["camera"]["extrinsics"]["static"].update(R=[[1, 0, 0], [0, NAN, -1], [0, 1, 0]]),
      'camera.extrinsics["static"].R[1]', "got [0, NaN, -1]"),
     ("t-inf", lambda d: d["camera"]["extrinsics"]["static"].update(t=[0, INF, 1]),

@@ -113,6 +113,8 @@ def well_posed_scene(K=6, seed=0, distance=4.5, focal=1100.0, cam_height=1.0, si
 
 
 def capture_of(motion, camera, keyframes, **options):
+    # the scenes know how precise their annotations are: exact ones get no pose prior
+    options.setdefault("declare_noise", True)
     doc, truth = scenes.make_capture(motion, camera, keyframes=keyframes, **options)
     return doc, truth
 
@@ -445,3 +447,25 @@ def test_second_actor_uses_the_first_actors_camera(scene):
     assert np.linalg.norm(a.joints_world - b.joints_world, axis=-1).mean() < 0.02
     assert np.abs(a.joints_world - b.joints_world).max() < 0.06
     assert any("the other actors use it" in text for _, text in log.messages)
+
+
+def test_pose_prior_keeps_noise_out_of_the_pose():
+    """With 2 px of annotation noise the prior on head, neck, spine and thigh twist
+    (the default for hand-placed points) beats trusting the points exactly."""
+    m = scenes.procedural_walk(seed=3)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    err = {}
+    for sigma in (None, 0.0):
+        e = []
+        for seed in range(3):
+            doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=seed,
+                                             extrinsics="static", known_focal=True)
+            if sigma is not None:
+                doc["actors"][0]["annotation_sigma_px"] = sigma
+            problem = build_problem(parse_capture(doc))
+            assert problem.annotation_sigma_px == (2.0 if sigma is None else sigma)
+            sol = solve_problem(problem)
+            G = truth.points[[truth.index(f) for f in problem.frames]]
+            e.append(np.linalg.norm(sol.points - G, axis=-1).mean())
+        err[sigma] = float(np.mean(e))
+    assert err[None] < 0.85 * err[0.0]
