@@ -16,18 +16,33 @@ the current frame:
 the GPU, so it runs in background mode; the handler turns marker coordinates
 into region pixels with the region's ``view2d`` (the Clip Editor's view space
 is the normalised frame, as markers).
+
+A result imported from a file (File > Import > VideoMocap Result) is scored
+against the clip's 2D markers when it is imported with the clip active; when
+it was imported before the clip or its annotation was there, the overlay
+scores it as soon as it draws that clip: :func:`pending_reviews` finds the
+result armatures of the clip's actors that have no errors yet while the clip
+holds markers of that actor, and a one-shot timer (ID data cannot be written
+while drawing) runs :func:`review_from_clip`, which stores the errors the way
+a solve from the panel does (``solve_apply.attach_review``). The Review panel,
+Jump to Worst Frame and the ``reprojection_px`` curve then work as after a
+solve. Each armature is scored once per state of the clip's markers (how many,
+how many enabled).
 """
 
+import json
 import math
 from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 
-from ..solvers import names
-from . import annotation, capture_io, solve_apply
+from ..solvers import formats, names
+from . import annotation, camera_io, capture_io, solve_apply
+from . import conversions as conv
 
-__all__ = ["review_geometry", "ActorGeometry", "drag_state"]
+__all__ = ["review_geometry", "ActorGeometry", "drag_state", "clip_observations",
+           "pending_reviews", "review_from_clip"]
 
 # Set by the Drag Joint operator while it runs: area (as_pointer), hover, point, co.
 drag_state = {}
@@ -98,6 +113,120 @@ def review_geometry(scene, clip):
     return out
 
 
+# ---------------------------------------------------------------- imported results
+
+# armature (as_pointer) -> the state it was last scored in (see _score_key)
+_scored = {}
+_scheduled = set()
+
+
+def _markers_state(clip, obj):
+    markers = [m for t in obj.tracks for m in t.markers]
+    return (clip.name_full, len(obj.tracks), len(markers), sum(1 for m in markers if not m.mute))
+
+
+def _score_key(arm, clip, obj):
+    return (arm.get(solve_apply.REVISION_PROP, ""), _markers_state(clip, obj))
+
+
+def clip_observations(clip, actor_name):
+    """The clip's 2D observations of ``actor_name``, as a capture export writes them.
+
+    Returns
+    -------
+    list of dict
+        ``{"point", "frame", "uv" (pixels, undistorted), "source"}``; empty when
+        the clip has no tracking object of that name or no enabled marker.
+    """
+    obj = capture_io.tracking_object(clip, actor_name)
+    if obj is None:
+        return []
+    actor = next((a for a in clip.videomocap.actors if a.name == actor_name), None)
+    keyframes = {k.frame for k in actor.keyframes} if actor is not None else set()
+    width, height = camera_io.clip_size(clip)
+    lens = conv.lens_from_tracking_camera(clip.tracking.camera, width, height)
+    # only the observations: the whole capture export may refuse a clip (camera
+    # settings, keyframes) whose markers still score a result
+    return capture_io._export_observations(clip, obj, keyframes, lens, 1,
+                                           int(clip.frame_duration))
+
+
+def pending_reviews(clip):
+    """Result armatures of ``clip``'s actors that have review data but no errors,
+    while the clip holds markers of that actor not yet scored against."""
+    out = []
+    for actor in clip.videomocap.actors:
+        arm = solve_apply.result_armature(actor.name)
+        rev = solve_apply.review(arm)
+        if rev is None or rev.errors is not None:
+            continue
+        obj = capture_io.tracking_object(clip, actor.name)
+        if obj is None or len(obj.tracks) == 0:
+            continue
+        if _scored.get(arm.as_pointer()) == _score_key(arm, clip, obj):
+            continue
+        out.append(arm)
+    return out
+
+
+def review_from_clip(scene, clip, arm):
+    """Score a result armature against ``clip``'s 2D markers and store its errors.
+
+    What a solve from the panel stores (``solve_apply.attach_review``): the
+    per-frame errors, the worst frame and the ``reprojection_px`` curve. The
+    stored result document is kept; the annotation is only read.
+
+    Returns
+    -------
+    refine.ReprojectionErrors or None
+        None (nothing stored) when no marker of the actor falls on a frame of
+        the result.
+    """
+    rev = solve_apply.review(arm)
+    if rev is None:
+        return None
+    obj = capture_io.tracking_object(clip, rev.actor)
+    observations = clip_observations(clip, rev.actor)
+    frames = {int(f) for f in rev.frames}
+    result = None
+    if any(int(o["frame"]) in frames for o in observations):
+        doc = json.loads(arm[solve_apply.RESULT_PROP])
+        offset = conv.clip_to_scene_frame(clip, 1) - 1
+        result = solve_apply.attach_review(arm, doc, observations, offset)
+    if obj is not None:
+        _scored[arm.as_pointer()] = _score_key(arm, clip, obj)
+    return result
+
+
+def _schedule_review(scene, clip):
+    """Run :func:`review_from_clip` for the pending armatures outside drawing."""
+    key = (scene.name_full, clip.name_full)
+    if key in _scheduled:
+        return
+    _scheduled.add(key)
+
+    def run():
+        _scheduled.discard(key)
+        scene_, clip_ = bpy.data.scenes.get(key[0]), bpy.data.movieclips.get(key[1])
+        if scene_ is None or clip_ is None:
+            return None
+        for arm in pending_reviews(clip_):
+            try:
+                review_from_clip(scene_, clip_, arm)
+            except (ValueError, ReferenceError, formats.DocumentError):
+                # a result that does not fit the clip: drawn without errors
+                obj = capture_io.tracking_object(clip_, solve_apply.review(arm).actor)
+                if obj is not None:
+                    _scored[arm.as_pointer()] = _score_key(arm, clip_, obj)
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                if area.type in {'CLIP_EDITOR', 'GRAPH_EDITOR'}:
+                    area.tag_redraw()
+        return None
+
+    bpy.app.timers.register(run, first_interval=0.0)
+
+
 # ---------------------------------------------------------------- drawing (UI only)
 
 def _circle(cx, cy, r, n=12):
@@ -151,6 +280,8 @@ def draw_review():
     if settings is None or not settings.show_review:
         return
     try:
+        if pending_reviews(space.clip):
+            _schedule_review(scene, space.clip)
         geometry = review_geometry(scene, space.clip)
     except (ValueError, ReferenceError):
         return
@@ -228,3 +359,4 @@ def unregister():
         bpy.types.SpaceClipEditor.draw_handler_remove(_handle, 'WINDOW')
         _handle = None
     drag_state.clear()
+    _scored.clear()

@@ -1,6 +1,12 @@
 """Helpers shared by the scripts that drive a REAL Blender's UI
 (tests/real/annotate_ui.py, tests/real/guide_screenshots.py).
 
+Two ways to get the add-on into that Blender: :func:`install_addon` links the
+source folder as a local extension repository (annotate_ui.py);
+:func:`enable_installed` enables the zip installed beforehand with
+``blender --command extension install-file`` (guide_screenshots.py), as a user
+installs it.
+
 bpy-free at import (the scripts' ``--prepare`` step runs in the venv): the
 functions that need Blender take its ``bpy`` module. The scripts run as
 ``blender --python /project/tests/real/<script>.py``, which does not put the
@@ -95,6 +101,23 @@ def install_addon(bpy, checks, root, operator=None):
         ok = ok and hasattr(bpy.ops.videomocap, operator)
     checks.check("add-on installed and enabled", ok, module)
     return module
+
+
+def enable_installed(bpy, checks, module="bl_ext.user_default.videomocap"):
+    """Enable the extension installed from its zip (``blender --command extension
+    install-file -r user_default -e ZIP``, before this Blender started) in this
+    factory-startup session, wheels included. Returns the module, or None
+    (a FAIL line says why)."""
+    import addon_utils
+    import importlib
+
+    errors = []
+    addon_utils.extensions_refresh(ensure_wheels=True, addon_modules_pending=[module])
+    mod = addon_utils.enable(module, default_set=True, handle_error=errors.append)
+    ok = mod is not None and not errors and addon_utils.check(module)[1]
+    checks.check("extension installed from the zip and enabled", ok,
+                 module if ok else "; ".join(str(e) for e in errors) or "not found")
+    return importlib.import_module(module) if ok else None
 
 
 def docs_requested():
