@@ -144,6 +144,7 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
         "bone_directions": bone_directions,
         "contacts": contacts,
         "track_points": [p for p in names.POINTS if p in actor.track_points],
+        "annotation_sigma_px": float(actor.annotation_sigma_px),
     }
 
 
@@ -276,6 +277,8 @@ def _write_actor_properties(clip, actor):
         prop.name = actor["name"]
     prop.mass_kg = actor.get("mass_kg") or 70.0
     prop.height_m = actor.get("height_m") or 0.0
+    sigma = actor.get("annotation_sigma_px")
+    prop.annotation_sigma_px = 2.0 if sigma is None else float(sigma)
     prop.keyframes.clear()
     hints = actor.get("bone_directions") or {}
     for frame in sorted(set(actor.get("keyframes") or []) | {int(f) for f in hints}):

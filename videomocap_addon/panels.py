@@ -127,6 +127,7 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         col.use_property_split = True
         col.prop(actor, "mass_kg")
         col.prop(actor, "height_m")
+        col.prop(actor, "annotation_sigma_px")
         col.prop(actor, "color")
 
 

@@ -83,6 +83,12 @@ class VIDEOMOCAP_PG_actor(bpy.types.PropertyGroup):
                            default=70.0, min=1.0, soft_max=200.0, unit='MASS')
     height_m: FloatProperty(name="Height", description="Standing height; 0 = unknown",
                             default=0.0, min=0.0, soft_max=2.5, unit='LENGTH')
+    annotation_sigma_px: FloatProperty(
+        name="Point Precision",
+        description="How precisely the keyframe points were placed, in pixels (one standard "
+                    "deviation). Larger values trust the points less and the solver's pose prior "
+                    "more; 0 trusts them exactly",
+        default=2.0, min=0.0, soft_max=10.0, precision=1, subtype='PIXEL')
     keyframes: CollectionProperty(type=VIDEOMOCAP_PG_keyframe)
     active_keyframe_index: IntProperty(default=0)
     contacts: CollectionProperty(type=VIDEOMOCAP_PG_contact)

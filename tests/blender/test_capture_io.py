@@ -54,6 +54,7 @@ def _actor(rng, name, points, keyframes, mass, height):
                       "end": N_FRAMES},
                      {"kind": "fixed", "point": "wrist.R", "start": 5, "end": 9}],
         "track_points": [p for p in names.POINTS if p in points],
+        "annotation_sigma_px": 1.5,
     }
 
 
