@@ -1,4 +1,10 @@
-"""Command line: ``python -m solvers track|reconstruct|check ...``.
+"""Command line: ``python -m solvers track|reconstruct|check|serve ...``.
+
+``reconstruct CAPTURE -o RESULT --from PREVIOUS --frames LO..HI`` re-solves
+only the segments overlapping frames LO..HI from a previous result (bone
+lengths, camera and key poses held; no keyframe stage) and writes the whole
+motion with those frames replaced.  ``serve`` is the long-lived form of the
+same (``solvers/serve.py``): one JSON request per stdin line.
 
 Exit status: 0 success; 1 solving failed (one ``error:`` line says why);
 2 invalid input (one line naming the file and field, no traceback).  Results
@@ -90,14 +96,43 @@ def build_parser():
                                    "with added 'track' observations.")
     t.add_argument("capture", metavar="CAPTURE.json")
     t.add_argument("-o", "--output", required=True, metavar="TRACKED.json")
+    t.add_argument("--segments", metavar="LO..HI", default=None,
+                   help="re-track only the segments between keyframes that overlap clip frames "
+                        "LO..HI (or one frame N: the segment holding it, both segments at a "
+                        "keyframe; or 'stale': the segments with a drag newer than their tracking); "
+                        "every other segment keeps the input's track observations")
 
     r = sub.add_parser("reconstruct", parents=[common], help="reconstruct 3D motion, torques and forces",
                        description="Reconstruct the keyframe poses and (with --stage all) the physically "
-                                   "based motion between them; write a result document.")
+                                   "based motion between them; write a result document. With --from "
+                                   "PREVIOUS.json --frames LO..HI: re-solve only the segments between "
+                                   "keyframes that overlap LO..HI, warm-started from PREVIOUS (a physics "
+                                   "result of the same capture) with its bone lengths, camera and key poses "
+                                   "held; the output is the whole motion with only those frames replaced "
+                                   "(exit 2 with one line naming --frames or --from for bad input).")
     r.add_argument("capture", metavar="CAPTURE.json")
     r.add_argument("-o", "--output", required=True, metavar="RESULT.json")
-    r.add_argument("--stage", choices=("keyframes", "all"), default="all",
+    r.add_argument("--stage", choices=("keyframes", "all"), default=None,
                    help="keyframes: key poses only; all (default): keyframes and interpolation")
+    r.add_argument("--from", dest="previous", metavar="PREVIOUS.json", default=None,
+                   help="re-solve from this previous result (of the same capture, with physics): "
+                        "its bone lengths, camera and key poses are held, only the segments "
+                        "overlapping --frames are solved again (warm-started from it), every "
+                        "other frame is copied unchanged")
+    r.add_argument("--frames", metavar="LO..HI", default=None,
+                   help="with --from: the clip frames whose segments are re-solved (LO..HI, or "
+                        "one frame N: the segment holding it, both segments at a keyframe)")
+    r.add_argument("--refit-keys", metavar="F,F", default="",
+                   help="with --from: keyframes whose pose is fitted again to their annotation "
+                        "(bone lengths held); keyframes the previous result lacks always are")
+
+    v = sub.add_parser("serve", parents=[common], help="long-lived solver: JSON requests on stdin",
+                       description="Answer one JSON request per stdin line with JSON lines on stdout "
+                                   "(progress, messages, then the outcome); see solvers/serve.py. "
+                                   "A {\"op\": \"cancel\"} line or SIGINT aborts the current solve and "
+                                   "keeps the server running.")
+    v.add_argument("--no-warm", action="store_true",
+                   help="do not build the solver's functions before the first request")
 
     c = sub.add_parser("check", parents=[common], help="validate a capture or result document",
                        description="Validate a capture or result document and print a summary.")
@@ -158,6 +193,8 @@ class _Runner:
         t0 = time.perf_counter()
         try:
             value = fn(*args, log)
+        except _Exit:
+            raise
         except SolveError as e:
             raise _Exit(EXIT_FAILED, f"{name} failed: {e}") from None
         except Cancelled:
@@ -197,6 +234,27 @@ def _annotations(actor):
             actor.contacts, actor.track_points)
 
 
+def _track_segments(text, capture):
+    """``--segments`` -> ``"stale"`` or the ``range`` of clip frames whose segments are re-tracked.
+
+    Exit 2 naming ``--segments`` when the text is not a range or the range
+    overlaps no segment between keyframes of an actor with track points.
+    """
+    if str(text).strip() == "stale":
+        return "stale"
+    try:
+        lo, hi = parse_frames(text)
+    except ValueError as e:
+        raise _Exit(EXIT_INVALID, f"--segments {text}: {e}") from None
+    spans = [(a.keyframes[0], a.keyframes[-1]) for a in capture.actors
+             if a.track_points and len(a.keyframes) >= 2]
+    if not any(k0 <= hi and lo <= k1 for k0, k1 in spans):
+        have = ", ".join(f"{k0}..{k1}" for k0, k1 in spans) or "none"
+        raise _Exit(EXIT_INVALID, f"--segments {text}: frames {lo}..{hi} overlap no segment between "
+                                  f"keyframes (the tracked actors' keyframes span {have})")
+    return range(lo, hi + 1)
+
+
 def _cmd_track(args, out, runner):
     from .formats import Capture, save_capture, validate_video
     from .formats import DocumentError
@@ -210,6 +268,12 @@ def _cmd_track(args, out, runner):
     except DocumentError as e:
         raise _Exit(EXIT_INVALID, f"{args.capture}: {e}") from None
     fn = runner.load("track")
+    if args.segments is not None:
+        segments = _track_segments(args.segments, capture)
+        whole = fn
+
+        def fn(capture, log):
+            return whole(capture, log, segments=segments)
     tracked, elapsed = runner.run("track", fn, (capture,), (0.0, 1.0))
     if not isinstance(tracked, Capture):
         raise _Exit(EXIT_FAILED, f"internal error: track returned {type(tracked).__name__}, not a Capture")
@@ -258,10 +322,80 @@ def _summary(result, path):
     return "; ".join(parts) + f" -> {path}"
 
 
+def parse_frames(text):
+    """``"LO..HI"`` or ``"N"`` -> ``(lo, hi)``; ValueError naming what is wrong."""
+    head, sep, tail = str(text).strip().partition("..")
+    try:
+        lo = int(head)
+        hi = int(tail) if sep else lo
+    except ValueError:
+        raise ValueError(f"expected LO..HI (two frame numbers) or one frame, got {text!r}") from None
+    if lo > hi:
+        raise ValueError(f"{lo}..{hi}: LO must not exceed HI")
+    return lo, hi
+
+
+def _parse_keys(text):
+    try:
+        return [int(v) for v in str(text).replace(" ", "").split(",") if v]
+    except ValueError:
+        raise _Exit(EXIT_INVALID, f"--refit-keys: expected frame numbers separated by commas, "
+                                  f"got {text!r}") from None
+
+
+def _cmd_resolve(args, out, runner, capture):
+    from .formats import save_result
+
+    if args.stage == "keyframes":
+        raise _Exit(EXIT_INVALID, "--stage keyframes: cannot be combined with --from (a re-solve "
+                                  "keeps the previous key poses and solves the physics)")
+    if args.frames is None:
+        raise _Exit(EXIT_INVALID, "--frames: required with --from (the frames to re-solve, LO..HI)")
+    try:
+        frames = parse_frames(args.frames)
+    except ValueError as e:
+        raise _Exit(EXIT_INVALID, f"--frames: {e}") from None
+    refit = _parse_keys(args.refit_keys)
+    previous = _load(args.previous, "result")
+    result = resolve_document(runner, capture, previous, frames, refit, args.previous)
+    runner.save("interpolation", save_result, args.output, result)
+    spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
+                      f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)
+    seconds = max(a.diagnostics["timings_s"].get("resolve", 0.0) for a in result.actors)
+    out.done(f"re-solved {spans} in {seconds:.2f} s: {_summary(result, args.output)}")
+    return EXIT_OK
+
+
+def resolve_document(runner, capture, previous, frames, refit, previous_name="--from"):
+    """Run the warm-started interpolation; ``_Exit`` on bad input or failure."""
+    fn = runner.load("interpolation")
+
+    def stage(capture, previous, log):
+        try:
+            return fn(capture, None, log, warm_start=previous, frames=frames, refit_keys=refit)
+        except ValueError as e:
+            field = getattr(e, "field", None)     # stages.py: a re-solve's bad input
+            if field not in ("frames", "previous"):
+                raise
+            where = "--frames" if field == "frames" else previous_name
+            raise _Exit(EXIT_INVALID, f"{where}: {e}") from None
+
+    result, _elapsed = runner.run("interpolation", stage, (capture, previous), (0.0, 1.0))
+    _check_converged("interpolation", result, capture)
+    return result
+
+
 def _cmd_reconstruct(args, out, runner):
     from .formats import save_result
 
     capture = _load(args.capture, "capture")
+    if args.previous is not None:
+        runner.source = args.capture
+        _check_output(args.output, args.capture)
+        return _cmd_resolve(args, out, runner, capture)
+    if args.frames is not None or args.refit_keys:
+        raise _Exit(EXIT_INVALID, "--frames: only with --from PREVIOUS.json (a re-solve)")
+    args.stage = args.stage or "all"
     runner.source = args.capture
     _check_output(args.output, args.capture)
     names = ["keyframes"] if args.stage == "keyframes" else ["keyframes", "interpolation"]
@@ -331,6 +465,9 @@ def main(argv=None, registry=None, handle_signals=False, stdout=None, stderr=Non
     args = build_parser().parse_args(argv)
     # FFmpeg's own log lines would break the one-line stderr contract.
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    if args.command == "serve":
+        from . import serve
+        return serve.main(warm=not args.no_warm, handle_signals=handle_signals)
     out = Output(args.quiet, args.progress, stdout, stderr)
     cancel = threading.Event()
     if handle_signals:

@@ -18,6 +18,13 @@ Every stage function takes the parsed documents and a :class:`solvers.log.Log`:
 ``interpolation(capture, keyframe_result, log) -> Result``
     Physically based motion over every frame from the first to the last
     keyframe (paper §5), starting from ``keyframe_result``.
+``interpolation(capture, None, log, warm_start=previous, frames=(lo, hi), refit_keys=()) -> Result``
+    Refinement (paper §5.3, ``reconstruct --from``): only the segments
+    overlapping frames ``lo..hi`` re-solved from the ``previous`` result
+    (its bone lengths, camera and key poses held); every other frame as in
+    ``previous``.  Bad ``frames`` or an unusable ``previous`` raise a
+    ``ValueError`` with a ``field`` attribute (``"frames"`` or
+    ``"previous"``): exit 2 naming ``--frames`` or ``--from``.
 
 A stage reports progress with ``log.progress(fraction, text)``, polls
 ``log.cancelled()`` (or calls ``log.check_cancelled()``, which raises

@@ -27,11 +27,23 @@ request polled by the stages; its exit status is 1), then kills the process
 group after a grace period.  Nothing here touches Blender data: the caller
 applies a job's output files once it has succeeded.
 
+Segment re-solves go to one long-lived solver process instead
+(:class:`SolverServer`, ``python -m solvers serve``, started on the first
+re-solve and reused: Python start-up, imports and the casadi Functions are
+paid once); a :class:`ServerJob` is one request to it, with the same
+interface as a :class:`SolverJob` (poll, cancel, messages).  Cancelling sends
+a ``cancel`` request: the server aborts the solve within an IPOPT iteration
+and stays alive; if it does not answer within the grace period it is killed
+(and started again by the next re-solve).
+
 This module imports no ``bpy`` at module level; :func:`register` adds a
-``load_pre`` handler that cancels a running job when another file is opened.
+``load_pre`` handler that cancels a running job and stops the solver server
+when another file is opened.
 """
 
 import atexit
+import itertools
+import json
 import os
 import queue
 import shutil
@@ -45,6 +57,7 @@ from dataclasses import dataclass
 
 __all__ = ["Step", "SolverJob", "JobError", "extension_root", "python_executable",
            "solver_environment", "parse_line", "run_blocking", "active_job", "start_job",
+           "SolverServer", "ServerJob", "solver_server", "stop_solver_server",
            "PENDING", "RUNNING", "SUCCEEDED", "FAILED", "CANCELLED"]
 
 PENDING, RUNNING, SUCCEEDED, FAILED, CANCELLED = ("PENDING", "RUNNING", "SUCCEEDED", "FAILED",
@@ -522,6 +535,336 @@ class SolverJob:
         return text
 
 
+# ---------------------------------------------------------------- the long-lived solver
+
+class SolverServer:
+    """``python -m solvers serve`` as a child process, read without blocking.
+
+    Parameters
+    ----------
+    root, python, env : optional
+        As for :class:`SolverJob`.
+
+    The process sees the same environment as a job's (:func:`solver_environment`),
+    runs in its own process group, and answers JSON lines (``solvers/serve.py``);
+    a reader thread puts them on a queue that :meth:`events` drains.
+    """
+
+    def __init__(self, root=None, python=None, env=None):
+        self.root = extension_root() if root is None else root
+        self._python, self._env = python, env
+        self._proc = None
+        self._queue = queue.Queue()
+        self._tail = []
+        self._ids = itertools.count(1)
+        self.ready = False
+        self.started_at = 0.0
+
+    @property
+    def pid(self):
+        """Process id of the server, or None."""
+        return self._proc.pid if self._proc is not None else None
+
+    def alive(self):
+        """True while the server process runs."""
+        return self._proc is not None and self._proc.poll() is None
+
+    def start(self):
+        """Start the process (if it is not running). Raises :class:`JobError`."""
+        if self.alive():
+            return self
+        if not os.path.isdir(os.path.join(self.root, "solvers")):
+            raise JobError(f"the solvers are missing from {self.root}: reinstall the VideoMocap "
+                           "extension")
+        python = self._python or python_executable()
+        env = self._env if self._env is not None else solver_environment(self.root)
+        kwargs = {"start_new_session": True} if os.name == "posix" else {
+            "creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)}
+        try:
+            self._proc = subprocess.Popen(
+                [python, "-m", "solvers", "serve"], cwd=self.root, env=env, stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8",
+                errors="replace", bufsize=1, **kwargs)
+        except OSError as err:
+            raise JobError(f"cannot start the solver process: {err}") from err
+        self._queue = queue.Queue()
+        self._tail = []
+        self.ready = False
+        self.started_at = time.monotonic()
+        proc = self._proc
+        threading.Thread(target=self._read_stdout, args=(proc, self._queue), daemon=True,
+                         name="videomocap-serve-out").start()
+        threading.Thread(target=self._read_stderr, args=(proc,), daemon=True,
+                         name="videomocap-serve-err").start()
+        return self
+
+    def _read_stdout(self, proc, out):
+        try:
+            for line in proc.stdout:
+                line = line.strip()
+                if not line:
+                    continue
+                try:
+                    event = json.loads(line)
+                except ValueError:
+                    self._tail = (self._tail + [line])[-_TAIL_LINES:]
+                    continue
+                if isinstance(event, dict):
+                    out.put(event)
+        except (OSError, ValueError):
+            pass
+        finally:
+            out.put({"event": "exit"})
+
+    def _read_stderr(self, proc):
+        try:
+            for line in proc.stderr:
+                if line.strip():
+                    self._tail = (self._tail + [line.rstrip()])[-_TAIL_LINES:]
+        except (OSError, ValueError):
+            pass
+
+    def last_error_line(self):
+        """The last line the server wrote on stderr ("" if none)."""
+        return self._tail[-1].strip() if self._tail else ""
+
+    def send(self, obj):
+        """Write one request line; False when the server is gone."""
+        if not self.alive():
+            return False
+        try:
+            self._proc.stdin.write(json.dumps(obj, separators=(",", ":")) + "\n")
+            self._proc.stdin.flush()
+        except (OSError, ValueError):
+            return False
+        return True
+
+    def new_id(self):
+        """A request id not used before by this client."""
+        return next(self._ids)
+
+    def events(self):
+        """Every answer line received since the last call (never blocks)."""
+        out = []
+        while True:
+            try:
+                event = self._queue.get_nowait()
+            except queue.Empty:
+                return out
+            if event.get("event") == "ready":
+                self.ready = True
+            out.append(event)
+
+    def kill(self):
+        """Kill the process group now."""
+        proc = self._proc
+        if proc is None:
+            return
+        if os.name == "posix":
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except OSError:
+                pass
+        if proc.poll() is None:
+            try:
+                proc.kill()
+            except OSError:
+                pass
+        try:
+            proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        for stream in (proc.stdin, proc.stdout, proc.stderr):
+            try:
+                stream.close()
+            except (OSError, ValueError):
+                pass
+        self._proc = None
+
+    def shutdown(self, timeout=2.0):
+        """Ask the server to exit (after cancelling a running solve), kill it after ``timeout``."""
+        proc = self._proc
+        if proc is None:
+            return
+        if proc.poll() is None:
+            self.send({"op": "cancel"})
+            self.send({"op": "shutdown"})
+            try:
+                proc.stdin.close()
+            except (OSError, ValueError):
+                pass
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill()
+
+
+class ServerJob(SolverJob):
+    """One re-solve request to the :class:`SolverServer`, with a :class:`SolverJob`'s interface.
+
+    Parameters
+    ----------
+    request : dict
+        The request (``op``, files, ``frames``...); its ``id`` is set on start.
+    workdir : str
+        Folder of the request's files (removed by :meth:`cleanup` unless ``keep``).
+    output : str
+        The result file the request writes.
+    title, label : str
+        For messages ("Re-solve Segment", "Re-solve frames 16..30").
+    server : SolverServer, optional
+        Default: the session's server (:func:`solver_server`), started if needed.
+    """
+
+    def __init__(self, request, workdir, output, title="Re-solve Segment", label="Re-solve",
+                 server=None, keep=False):
+        super().__init__([Step(label, [], output)], workdir, title=title, keep=keep)
+        self.request = dict(request)
+        self._server = server
+        self.request_id = None
+        self.seconds = None
+        self.cpu_s = None
+
+    def start(self):
+        if self.state != PENDING:
+            raise JobError(f"{self.title}: the job was already started")
+        self.state = RUNNING
+        self._index = 0
+        self._started = time.monotonic()
+        try:
+            server = self._server or solver_server()
+            server.start()
+        except JobError as err:
+            self._fail(f"{self.steps[0].label}: {err}")
+            return self
+        self._server = server
+        server.events()  # drop what an earlier, abandoned request left behind
+        self.request_id = server.new_id()
+        self.request["id"] = self.request_id
+        if not server.send(self.request):
+            self._fail(f"{self.steps[0].label}: the solver process is not running"
+                       + (f": {server.last_error_line()}" if server.last_error_line() else ""))
+            return self
+        _running.add(self)
+        self.status = "starting the solver" if not server.ready else "solving"
+        return self
+
+    @property
+    def pid(self):
+        return self._server.pid if self._server is not None else None
+
+    def is_process_alive(self):
+        """True while the request runs in a live server."""
+        return self.state == RUNNING and self._server is not None and self._server.alive()
+
+    def poll(self):
+        """Read the server's answers; return :attr:`finished`. Never blocks."""
+        if self.state != RUNNING:
+            return self.finished
+        for event in self._server.events():
+            kind = event.get("event")
+            if kind == "exit":
+                self._gone()
+                return True
+            if event.get("id") != self.request_id:
+                continue
+            if kind == "progress":
+                try:
+                    self.fraction = max(self.fraction, min(1.0, max(0.0, float(event.get("fraction", 0)))))
+                except (TypeError, ValueError):
+                    pass
+                self.status = str(event.get("text") or self.status)
+            elif kind == "message":
+                level = event.get("level") if event.get("level") in LEVELS else "INFO"
+                self.messages.append((level, str(event.get("text", ""))))
+            elif kind == "done":
+                self._done(event)
+                return True
+        if self._cancel_deadline is not None and time.monotonic() > self._cancel_deadline:
+            # the server did not stop in time: kill it (the next re-solve starts a new one)
+            self._server.kill()
+            self._cancelled()
+            return True
+        return False
+
+    def _done(self, event):
+        _running.discard(self)
+        code = int(event.get("exit", 1))
+        self.returncode = code
+        self.seconds, self.cpu_s = event.get("seconds"), event.get("cpu_s")
+        seconds = time.monotonic() - self._started
+        label = self.steps[0].label
+        if self._cancel_deadline is not None or event.get("status") == "cancelled":
+            self._cancelled(seconds)
+            return
+        output = self.steps[0].output
+        if code == 0 and output and not os.path.isfile(output):
+            code, event = 1, dict(event, error=f"the solver reported success but wrote no "
+                                               f"{os.path.basename(output)}")
+        if code != 0:
+            why = event.get("error") or f"the solver answered status {code}"
+            self.outcomes.append(Outcome(label, code, why, "", seconds))
+            self._fail(f"{label} failed: {why}")
+            return
+        self.outcomes.append(Outcome(label, 0, "", str(event.get("summary") or ""), seconds))
+        self.fraction = 1.0
+        self.state = SUCCEEDED
+
+    def _cancelled(self, seconds=None):
+        _running.discard(self)
+        if seconds is None:
+            seconds = time.monotonic() - self._started
+        self.outcomes.append(Outcome(self.steps[0].label, 1, "cancelled", "", seconds))
+        self.state = CANCELLED
+        self.error = f"{self.title}: cancelled by the user; nothing was changed"
+
+    def _gone(self):
+        _running.discard(self)
+        if self._cancel_deadline is not None:
+            self._cancelled()
+            return
+        last = self._server.last_error_line()
+        self._server.kill()
+        self._fail(f"{self.steps[0].label} failed: the solver process stopped"
+                   + (f": {last}" if last else ""))
+
+    def cancel(self, wait=False, grace_s=CANCEL_GRACE_S):
+        """Ask the server to abort the solve; the job ends ``CANCELLED``, the server stays."""
+        if self.state == PENDING:
+            self.state = CANCELLED
+            self.error = f"{self.title}: cancelled before it started"
+            return
+        if self.state != RUNNING:
+            return
+        if self._cancel_deadline is None:
+            self._cancel_deadline = time.monotonic() + grace_s
+            if not self._server.send({"op": "cancel"}):
+                self._cancel_deadline = time.monotonic()
+        if wait:
+            while not self.poll():
+                time.sleep(0.02)
+
+
+_server = None
+
+
+def solver_server():
+    """The session's :class:`SolverServer` (created on first use, not started)."""
+    global _server
+    if _server is None:
+        _server = SolverServer()
+    return _server
+
+
+def stop_solver_server():
+    """Stop the session's solver server, if one runs (unregister, file load, quit)."""
+    global _server
+    server, _server = _server, None
+    if server is not None:
+        server.shutdown()
+
+
 def new_workdir(prefix="videomocap-job-"):
     """A fresh temporary folder for a job's files."""
     return tempfile.mkdtemp(prefix=prefix)
@@ -593,13 +936,15 @@ def cancel_all(wait=True):
         job.cleanup()
 
 
-atexit.register(cancel_all)
+atexit.register(stop_solver_server)
+atexit.register(cancel_all)  # runs first: a running request is cancelled, then the server stops
 
 
 def _on_load_pre(*_args):
     # A file being opened drops the modal operator that owned the job.
     global _active
     cancel_all()
+    stop_solver_server()
     _active = None
 
 
@@ -612,8 +957,9 @@ def register():
 
 
 def unregister():
-    """Remove the handler and stop any running job."""
+    """Remove the handler, stop any running job and the solver server."""
     import bpy
     if _on_load_pre in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_on_load_pre)
     cancel_all()
+    stop_solver_server()

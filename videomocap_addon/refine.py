@@ -8,6 +8,13 @@
   same world frame as the rest of the motion.
 * :func:`merge_segment`: the previous result with the segment's frames
   replaced by the re-solved ones.
+* :func:`warm_request`: a segment re-solve for the long-lived solver
+  (``python -m solvers serve``, paper §5.3): the whole capture and the
+  previous physics result go to the solver, which re-solves only the
+  segment warm-started from that result with its bone lengths, camera and
+  key poses held, and returns the whole motion with only the segment's
+  frames replaced (no merge here, no bone lengths of the segment's own);
+  :func:`can_warm_start` says whether the previous result allows it.
 * :func:`project_frame`, :func:`reprojection_errors`: the result's joints
   seen by its camera, and their distance to the 2D observations.
 
@@ -23,7 +30,8 @@ import numpy as np
 from ..solvers import formats, names
 
 __all__ = ["RefineError", "Segment", "segment_for_frame", "slice_capture", "merge_segment",
-           "project_frame", "reprojection_errors", "ReprojectionErrors", "covers_every_frame"]
+           "project_frame", "reprojection_errors", "ReprojectionErrors", "covers_every_frame",
+           "can_warm_start", "warm_request"]
 
 
 class RefineError(ValueError):
@@ -89,6 +97,53 @@ def covers_every_frame(frames, lo, hi):
     """True when ``frames`` holds every frame ``lo..hi`` (a physics result there)."""
     have = set(int(f) for f in frames)
     return all(f in have for f in range(int(lo), int(hi) + 1))
+
+
+def can_warm_start(previous_actor, keyframes):
+    """True when ``previous_actor`` (solvers.formats.ActorResult) holds a physics motion
+    (dofs and torques) at every frame from the first to the last of ``keyframes``."""
+    keys = sorted(int(k) for k in keyframes)
+    if len(keys) < 2 or previous_actor is None:
+        return False
+    if not len(previous_actor.dof_names) or not len(previous_actor.torque_names):
+        return False
+    return covers_every_frame(previous_actor.frames, keys[0], keys[-1])
+
+
+def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path):
+    """The ``resolve`` request of a correction at ``frame``, and its :class:`Segment`.
+
+    Parameters
+    ----------
+    capture : dict
+        The capture document (every frame) the request's ``capture_path`` holds.
+    actor_name : str
+    frame : int
+        Clip frame of the correction (a drag, or a new or corrected keyframe).
+    capture_path, previous_path, output_path : str
+        Files of the request (the previous result is one actor's result document).
+
+    Returns
+    -------
+    request : dict
+        For :class:`..jobs.ServerJob`: ``frames`` are the segment's keyframes;
+        a keyframe at ``frame`` has its pose fitted again (``refit_keys``).
+    segment : Segment
+
+    Raises
+    ------
+    RefineError
+        No such actor, or ``frame`` outside the keyframes.
+    """
+    actor = next((a for a in capture["actors"] if a["name"] == actor_name), None)
+    if actor is None:
+        raise RefineError(f"the capture has no actor '{actor_name}'")
+    segment = segment_for_frame(actor["keyframes"], frame)
+    keys = {int(k) for k in actor["keyframes"]}
+    request = {"op": "resolve", "capture": capture_path, "previous": previous_path,
+               "output": output_path, "frames": [segment.lo, segment.hi],
+               "refit_keys": [int(frame)] if int(frame) in keys else []}
+    return request, segment
 
 
 # ---------------------------------------------------------------- capture of a segment

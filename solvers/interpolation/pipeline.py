@@ -47,19 +47,34 @@ _P = names.POINT_INDEX
 G = 9.81
 
 
-def interpolate(capture, keyframe_result, log, settings=None, physics=True):
+def interpolate(capture, keyframe_result, log, settings=None, physics=True, warm_start=None,
+                frames=None, refit_keys=()):
     """Physically based motion between the key poses of every actor (paper §5.2).
 
     Parameters
     ----------
     capture : Capture
-    keyframe_result : Result
+    keyframe_result : Result or None
         The keyframe stage's result: key poses (dofs), bone lengths, camera.
+        Ignored (may be None) with ``warm_start``.
     log : Log
     settings : Settings, optional
     physics : bool
         False: image + smoothness alone (no root rows, no forces), the
         paper's "without physics" comparison.
+    warm_start : Result, optional
+        A previous interpolation result (refinement, paper §5.3): only the
+        segments overlapping ``frames`` are re-solved, from that motion, with
+        its bone lengths, sole heights, camera and key poses held (a keyframe
+        it lacks, or one in ``refit_keys``, is fitted alone with the lengths
+        fixed); every other frame is returned unchanged.  See
+        :mod:`.resolve`.
+    frames : (int, int), optional
+        ``(lo, hi)`` clip frames to re-solve (with ``warm_start``; default:
+        every frame).
+    refit_keys : iterable of int
+        Keyframes whose pose is re-fitted to their observations (a keyframe
+        the user corrected), with ``warm_start``.
 
     Returns
     -------
@@ -71,10 +86,22 @@ def interpolate(capture, keyframe_result, log, settings=None, physics=True):
     ------
     SolveError
         The keyframe result lacks what the interpolation needs.
+    resolve.ResolveInputError
+        (``ValueError``, with ``warm_start``) ``frames`` outside the
+        keyframes, or a previous result that cannot seed them; its ``field``
+        says which.
     Cancelled
         The user cancelled.
     """
     from ..formats import Capture
+    if warm_start is not None:
+        from .resolve import resolve
+        if frames is None:
+            keys = [k for a in capture.actors for k in a.keyframes]
+            frames = (min(keys), max(keys)) if keys else (0, 0)
+        return resolve(capture, warm_start, frames, log, settings, physics, refit_keys)
+    if frames is not None or tuple(refit_keys):
+        raise ValueError("frames, refit_keys: only with warm_start (a previous result)")
     if not isinstance(capture, Capture):
         raise TypeError("capture: expected a solvers.formats.Capture")
     if not isinstance(keyframe_result, Result):

@@ -470,6 +470,31 @@ def test_segment_for_frame():
         refine.segment_for_frame([4], 4)
 
 
+def test_warm_request_and_when_a_result_can_seed_it():
+    capture = {"actors": [{"name": ACTOR, "keyframes": [1, 10, 20, 30]}]}
+    req, seg = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json")
+    assert req == {"op": "resolve", "capture": "c.json", "previous": "p.json", "output": "o.json",
+                   "frames": [10, 20], "refit_keys": []}
+    assert seg == refine.Segment(12, 10, 20, True, True)
+    req, _ = refine.warm_request(capture, ACTOR, 20, "c.json", "p.json", "o.json")
+    assert req["frames"] == [10, 30] and req["refit_keys"] == [20]   # a corrected key pose
+    with pytest.raises(refine.RefineError, match="outside the keyframes"):
+        refine.warm_request(capture, ACTOR, 31, "c.json", "p.json", "o.json")
+    with pytest.raises(refine.RefineError, match="no actor 'nobody'"):
+        refine.warm_request(capture, "nobody", 12, "c.json", "p.json", "o.json")
+    doc = _result_doc(list(range(1, 31)))
+    physics = formats.parse_result(copy.deepcopy(doc)).actors[0]
+    assert not refine.can_warm_start(physics, [1, 10, 20, 30])      # no torques: not physics
+    from videomocap.solvers.skeleton import ACTUATED_DOF_NAMES
+    doc["actors"][0]["torques"] = {"names": list(ACTUATED_DOF_NAMES),
+                                   "values": np.zeros((30, len(ACTUATED_DOF_NAMES))).tolist()}
+    physics = formats.parse_result(copy.deepcopy(doc)).actors[0]
+    assert refine.can_warm_start(physics, [1, 10, 20, 30])
+    assert not refine.can_warm_start(physics, [1, 10, 20, 31])     # a keyframe beyond the motion
+    keys_only = formats.parse_result(_result_doc([1, 10, 20, 30])).actors[0]
+    assert not refine.can_warm_start(keys_only, [1, 10, 20, 30])
+
+
 def test_slice_capture_keeps_the_previous_world(jump):
     capture = copy.deepcopy(jump.capture)
     capture["camera"] = {"focal_px": None, "principal_px": [320.0, 180.0], "extrinsics": None}
@@ -559,3 +584,131 @@ def test_interpolate_then_drag_re_solves_one_segment(clip):
     knee = names.POINT_INDEX["knee.L"]
     moved = solve_apply.reprojected_markers(clip, new, 20)[knee]
     assert np.linalg.norm(moved - target) < np.linalg.norm(co - target)
+
+
+# ---------------------------------------------------------------- warm re-solves (solver server)
+
+def _stored_doc(arm):
+    return json.loads(arm[solve_apply.RESULT_PROP])
+
+
+def _frame_rows(doc):
+    """Per frame, the JSON text of every per-frame value of a one-actor result document."""
+    a = doc["actors"][0]
+    out = {}
+    for i, f in enumerate(a["frames"]):
+        row = [a["joints_world"][i], a["root"]["position"][i], a["root"]["quaternion_wxyz"][i],
+               a["dofs"]["values"][i], a["torques"]["values"][i]]
+        for c in a["contact_forces"]:
+            if f in c["frames"]:
+                k = c["frames"].index(f)
+                row.append([c["point"], c["position"][k], c["force"][k]])
+        out[f] = json.dumps(row)
+    return out
+
+
+@needs_physics
+def test_warm_re_solve_holds_the_skeleton_and_the_other_frames(clip):
+    assert bpy.ops.videomocap.interpolate() == {'FINISHED'}
+    arm = solve_apply.result_armature(ACTOR)
+    old_doc = _stored_doc(arm)
+    old = solve_apply.review(arm)
+    co = solve_apply.reprojected_markers(clip, old, 20)[names.POINT_INDEX["knee.L"]]
+    assert bpy.ops.videomocap.drag_joint(point="knee.L", frame=20, co=tuple(co + (10.0 / clip.size[0], 0.0)),
+                                         resolve=False) == {'FINISHED'}
+    job, plan, _ = solve_ops.prepare_segment(bpy.context, clip, ACTOR, 20)
+    assert isinstance(job, jobs.ServerJob) and job.request["frames"] == [16, 30]
+    job.cleanup()
+
+    reports = Reports()
+    assert solve_ops.run_segment_now(reports, bpy.context, clip, ACTOR, 20) == {'FINISHED'}
+    server = jobs.solver_server()
+    pid = server.pid
+    assert server.alive()
+    assert any("bone lengths held" in t for _, t in reports.lines), reports.lines
+    new_doc = _stored_doc(solve_apply.result_armature(ACTOR))
+    assert new_doc["actors"][0]["bone_lengths_m"] == old_doc["actors"][0]["bone_lengths_m"]
+    assert new_doc["actors"][0]["diagnostics"]["resolved_frames"] == [16, 30]
+    before, after = _frame_rows(old_doc), _frame_rows(new_doc)
+    assert sorted(before) == sorted(after)
+    assert all(after[f] == before[f] for f in before if f < 16 or f > 30)
+    assert all(after[f] != before[f] for f in before if 16 < f < 30)
+
+    # a correction at a keyframe re-fits its key pose, in the same solver process
+    k = 30
+    co = solve_apply.reprojected_markers(clip, solve_apply.review(solve_apply.result_armature(ACTOR)),
+                                         k)[names.POINT_INDEX["wrist.R"]]
+    assert bpy.ops.videomocap.drag_joint(point="wrist.R", frame=k,
+                                         co=tuple(co + (0.0, 8.0 / clip.size[1]))) == {'FINISHED'}
+    assert server.pid == pid and server.alive()
+    third = _stored_doc(solve_apply.result_armature(ACTOR))
+    assert third["actors"][0]["diagnostics"]["resolved_frames"] == [16, 45]
+    assert third["actors"][0]["bone_lengths_m"] == old_doc["actors"][0]["bone_lengths_m"]
+    rows = _frame_rows(third)
+    assert all(rows[f] == after[f] for f in after if f < 16 or f > 45)
+    # opening another file stops the solver process (the next re-solve starts a new one)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert not server.alive()
+
+
+@needs_physics
+def test_warm_re_solve_cancel_keeps_everything(clip):
+    scene = bpy.context.scene
+    assert bpy.ops.videomocap.interpolate() == {'FINISHED'}
+    assert bpy.ops.videomocap.drag_joint(point="knee.L", frame=20, co=(0.45, 0.4),
+                                         resolve=False) == {'FINISHED'}
+    arm = solve_apply.result_armature(ACTOR)
+    stored = arm[solve_apply.RESULT_PROP]
+    before = snapshot(scene)
+    job, plan, _ = solve_ops.prepare_segment(bpy.context, clip, ACTOR, 20)
+    jobs.start_job(job)
+    t0 = time.monotonic()
+    while not job.poll() and not job.messages and job.fraction <= 0.0 and time.monotonic() - t0 < 60:
+        time.sleep(0.02)    # until the server works on it
+    assert job.state == jobs.RUNNING, job.error
+    job.cancel(wait=True)
+    assert job.state == jobs.CANCELLED, job.error
+    assert not os.path.exists(plan.result_path)
+    assert solve_ops.finish_job(Reports(), bpy.context, job, plan) == {'CANCELLED'}
+    assert snapshot(scene) == before
+    assert solve_apply.result_armature(ACTOR)[solve_apply.RESULT_PROP] == stored
+    server = jobs.solver_server()
+    assert server.alive()
+    pid = server.pid
+    # the server stays and serves the next request
+    assert solve_ops.run_segment_now(Reports(), bpy.context, clip, ACTOR, 20) == {'FINISHED'}
+    assert server.pid == pid
+    assert solve_apply.result_armature(ACTOR)[solve_apply.RESULT_PROP] != stored
+
+
+@needs_physics
+def test_warm_secondary_keyframe_splits_its_segment_with_the_lengths_held(clip):
+    assert bpy.ops.videomocap.interpolate() == {'FINISHED'}
+    old_doc = _stored_doc(solve_apply.result_armature(ACTOR))
+    assert bpy.ops.videomocap.make_secondary_keyframe(frame=23, prefill='AUTO', resolve=True) \
+        == {'FINISHED'}
+    new_doc = _stored_doc(solve_apply.result_armature(ACTOR))
+    d = new_doc["actors"][0]["diagnostics"]
+    assert d["resolved_frames"] == [16, 30]
+    assert [16, 23] in [s["frames"] for s in d["segments"]] and \
+        [23, 30] in [s["frames"] for s in d["segments"]]
+    assert new_doc["actors"][0]["bone_lengths_m"] == old_doc["actors"][0]["bone_lengths_m"]
+    before, after = _frame_rows(old_doc), _frame_rows(new_doc)
+    assert all(after[f] == before[f] for f in before if f < 16 or f > 30)
+
+
+@needs_physics
+def test_warm_re_solve_failure_is_reported_and_changes_nothing(clip):
+    scene = bpy.context.scene
+    assert bpy.ops.videomocap.interpolate() == {'FINISHED'}
+    before = snapshot(scene)
+    job, plan, _ = solve_ops.prepare_segment(bpy.context, clip, ACTOR, 20)
+    job.request["frames"] = [500, 600]          # what a stale request could ask
+    jobs.start_job(job)
+    assert jobs.run_blocking(job, timeout=120) == jobs.FAILED
+    assert "--frames: 500..600 is outside" in job.error, job.error
+    reports = Reports()
+    assert solve_ops.finish_job(reports, bpy.context, job, plan) == {'CANCELLED'}
+    assert reports.levels()[-1] == "ERROR" and "outside" in reports.lines[-1][1]
+    assert snapshot(scene) == before
+    assert jobs.solver_server().alive()

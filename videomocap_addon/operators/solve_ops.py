@@ -15,8 +15,11 @@ Operators:
 * ``videomocap.track_joints``: 2D tracking of chosen points or limbs between keyframes;
 * ``videomocap.interpolate``: key poses and physics interpolation (``reconstruct``);
 * ``videomocap.solve_all``: track, then reconstruct;
-* ``videomocap.resolve_segment``: re-solve the segment(s) around a frame and
-  merge them into the result;
+* ``videomocap.resolve_segment``: re-solve the segment(s) around a frame; with a
+  physics result this is a request to the long-lived solver process
+  (``jobs.ServerJob``), warm-started from the result with its bone lengths held, and
+  the solver returns the whole motion with only the segment replaced; a key-poses
+  result re-solves its key poses through the command line and merges them;
 * ``videomocap.make_secondary_keyframe``: make a frame a keyframe, pre-filled;
 * ``videomocap.drag_joint``: drag a reprojected joint to correct it (a "drag"
   observation), then re-solve its segment;
@@ -28,11 +31,15 @@ active clip, and ``context.scene`` / ``context.view_layer``; importing a
 result leaves Object Mode.
 """
 
+import json
+import os
+import shutil
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty, IntProperty, StringProperty
 
-from ...solvers import names
-from .. import annotation, capture_io, jobs, props_solve, solve_apply
+from ...solvers import formats, names
+from .. import annotation, capture_io, jobs, props_solve, refine, solve_apply
 from . import annotation_ops
 from .. import conversions as conv
 
@@ -164,6 +171,87 @@ def run_now(operator, context, kind, clip, actors, **kwargs):
     """Prepare, run (blocking) and apply a job; return the operator result."""
     try:
         job, plan, log = solve_apply.prepare(context, kind, clip, actors, **kwargs)
+    except solve_apply.ApplyError as err:
+        operator.report({'ERROR'}, str(err))
+        return {'CANCELLED'}
+    _replay(operator, log)
+    try:
+        jobs.start_job(job)
+    except jobs.JobError as err:
+        job.cleanup()
+        operator.report({'ERROR'}, str(err))
+        return {'CANCELLED'}
+    jobs.run_blocking(job)
+    return finish_job(operator, context, job, plan)
+
+
+def _export_actor(context, clip, actor_name):
+    try:
+        doc, log = capture_io.export_capture(context.scene, clip)
+        if actor_name not in {a["name"] for a in doc["actors"]}:
+            raise solve_apply.ApplyError(f"clip '{clip.name}' has no actor '{actor_name}'")
+        doc["actors"] = [a for a in doc["actors"] if a["name"] == actor_name]
+        return capture_io.validate(doc), log
+    except capture_io.CaptureError as err:
+        raise solve_apply.ApplyError(str(err)) from err
+
+
+def prepare_segment(context, clip, actor_name, frame):
+    """The job re-solving the segment(s) around clip ``frame`` of one actor (not started).
+
+    With a physics result over every frame: a :class:`jobs.ServerJob` for the long-lived
+    solver, whose output is the whole motion (bone lengths held, only the segment's
+    frames new), imported as it is.  Otherwise (key poses only) the command-line job of
+    ``solve_apply.prepare(..., "SEGMENT")``, merged on success.  The scene is not changed.
+
+    Returns
+    -------
+    job, plan, log
+        As :func:`solve_apply.prepare`.
+
+    Raises
+    ------
+    solve_apply.ApplyError
+        No result to refine, a frame outside the keyframes, an export error.
+    """
+    arm = solve_apply.result_armature(actor_name)
+    rev = solve_apply.review(arm)
+    if rev is None:
+        raise solve_apply.ApplyError(f"actor '{actor_name}' has no result to refine: solve it "
+                                     "first (Key Poses or Interpolate)")
+    capture, log = _export_actor(context, clip, actor_name)
+    if not refine.can_warm_start(rev.motion, capture["actors"][0]["keyframes"]):
+        job, plan, more = solve_apply.prepare(context, "SEGMENT", clip, [actor_name], frame=frame)
+        return job, plan, log + more
+    folder = jobs.new_workdir("videomocap-refine-")
+    try:
+        capture_path = os.path.join(folder, "capture.json")
+        previous_path = os.path.join(folder, "previous.json")
+        output = os.path.join(folder, "result.json")
+        request, segment = refine.warm_request(capture, actor_name, frame, capture_path,
+                                               previous_path, output)
+        # compact JSON: these files are read by the solver only, and a long clip's
+        # indented text takes a noticeable part of a re-solve to write
+        formats.write_text_atomic(capture_path, json.dumps(capture, separators=(",", ":")))
+        formats.write_text_atomic(previous_path, str(arm[solve_apply.RESULT_PROP]))
+    except refine.RefineError as err:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise solve_apply.ApplyError(str(err)) from err
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    # the solver's output replaces the actor's result as a whole solve's does
+    plan = solve_apply.Plan("INTERPOLATE", clip.name, [actor_name], capture, result_path=output,
+                            segment=segment)
+    job = jobs.ServerJob(request, folder, output, title=solve_apply.TITLES["SEGMENT"],
+                         label=f"Re-solve {segment.label}")
+    return job, plan, log
+
+
+def run_segment_now(operator, context, clip, actor_name, frame):
+    """Prepare, run (blocking) and apply a segment re-solve; return the operator result."""
+    try:
+        job, plan, log = prepare_segment(context, clip, actor_name, frame)
     except solve_apply.ApplyError as err:
         operator.report({'ERROR'}, str(err))
         return {'CANCELLED'}
@@ -360,6 +448,29 @@ class VIDEOMOCAP_OT_resolve_segment(_JobOperator, bpy.types.Operator):
     def _job_args(self, context, clip):
         return {"frame": _current_frame(context, clip, self.frame)}
 
+    def _prepare(self, context):
+        clip = _active_clip(context)
+        actors = self._actors(context, clip)
+        if not actors:
+            self.report({'ERROR'}, f"clip '{clip.name}' has no actor: add one in VideoMocap > Actors")
+            return None
+        try:
+            job, plan, log = prepare_segment(context, clip, actors[0],
+                                             _current_frame(context, clip, self.frame))
+        except (solve_apply.ApplyError, ValueError) as err:
+            self.report({'ERROR'}, str(err))
+            return None
+        _replay(self, log)
+        return job, plan
+
+    def execute(self, context):
+        clip = _active_clip(context)
+        actors = self._actors(context, clip)
+        if not actors:
+            self.report({'ERROR'}, f"clip '{clip.name}' has no actor: add one in VideoMocap > Actors")
+            return {'CANCELLED'}
+        return run_segment_now(self, context, clip, actors[0], _current_frame(context, clip, self.frame))
+
 
 class VIDEOMOCAP_OT_cancel_job(bpy.types.Operator):
     """Cancel the running solver job (as Esc); the scene stays as it was"""
@@ -461,7 +572,7 @@ class VIDEOMOCAP_OT_make_secondary_keyframe(bpy.types.Operator):
             self.report({'INFO'}, f"Frame {frame} already is a keyframe of '{actor.name}'")
         if self.resolve:
             if bpy.app.background or context.window is None:
-                status = run_now(self, context, "SEGMENT", clip, [actor.name], frame=frame)
+                status = run_segment_now(self, context, clip, actor.name, frame)
                 return {'FINISHED'} if created else status
             bpy.ops.videomocap.resolve_segment('INVOKE_DEFAULT', frame=frame, actor=actor.name)
         return {'FINISHED'} if created else {'CANCELLED'}
@@ -516,7 +627,7 @@ class VIDEOMOCAP_OT_drag_joint(bpy.types.Operator):
         if not self._commit(context, clip, actor, obj, frame):
             return {'CANCELLED'}
         if self.resolve:
-            run_now(self, context, "SEGMENT", clip, [actor.name], frame=frame)
+            run_segment_now(self, context, clip, actor.name, frame)
         return {'FINISHED'}
 
     # ------------------------------------------------------------ interactive
