@@ -6,6 +6,7 @@ Run from the repository root::
     .venv/bin/python benchmarks/tracking.py --quick      # two clips, no occlusion run
     .venv/bin/python benchmarks/tracking.py --timing     # only the 10 joints x 20 frames timing
     .venv/bin/python benchmarks/tracking.py --set init=linear --set lambda_length=0   # ablations
+    .venv/bin/python benchmarks/tracking.py --extra --occlusion-seed 100   # held-out clips, occluders
 
 Videos: recorded motion from ``../shared/evaldata`` (skipped when absent) -
 three 2 s excerpts of CMU 01_01 (forward jumps, turning; three camera
@@ -38,6 +39,13 @@ in runs of 3-6 frames until 30 % of the frames are partly covered (never a
 keyframe: the user annotates those), writes the video again and repeats the
 comparison.
 
+``--extra`` runs a second set of clips (two other CMU excerpts and azimuths,
+the DeepMimic walk and jump) and ``--occlusion-seed N`` other occluders, to
+check that settings chosen on the first set carry over.  The timing runs
+the stage's work (bin images, gray frames, :func:`track_segment`) on one
+thread for OpenBLAS and OpenCV, as the stage does, and reports the best
+wall and CPU (``time.process_time``) time of five.
+
 Targets (issue 4): 10 joints x 20 frames in <= 0.2 s; mean error <= 3 px
 and at least 2x lower than CSRT; with 30 % of the frames partly occluded no
 reported observation more than 15 px wrong.
@@ -65,7 +73,7 @@ from solvers.log import Log  # noqa: E402
 from solvers.tracking.features import quantize  # noqa: E402
 from solvers.tracking.model import build_model, region_sizes  # noqa: E402
 from solvers.tracking.pipeline import track_capture  # noqa: E402
-from solvers.tracking.segment import TrackOptions, track_segment  # noqa: E402
+from solvers.tracking.segment import TrackOptions, one_thread, track_segment  # noqa: E402
 
 EVALDATA = ROOT.parent / "shared" / "evaldata"
 WIDTH, HEIGHT, FPS = 640, 360, 30.0
@@ -77,6 +85,14 @@ CLIPS = [
     ("cmu 01_01 b", "cmu", 420, 61, 80.0, 2),
     ("cmu 01_01 c", "cmu", 600, 61, -40.0, 3),
     ("deepmimic run", "run", 1, 24, 30.0, 4),
+]
+# a second set (--extra) to check that settings tuned on the first carry over:
+# other excerpts, azimuths and motions
+EXTRA_CLIPS = [
+    ("cmu 01_01 d", "cmu", 60, 61, 150.0, 5),
+    ("cmu 01_01 e", "cmu", 310, 61, -100.0, 6),
+    ("deepmimic walk", "walk", 1, 38, 60.0, 7),
+    ("deepmimic jump", "jump", 1, 53, -20.0, 8),
 ]
 
 
@@ -232,7 +248,7 @@ def row(name, errs, lost, vis_errs, vis_lost, seconds, segs):
             f"lost {np.mean(vis_lost):5.3f} | time/segment {seconds / max(segs, 1):6.3f} s")
 
 
-def accuracy(folder, clips, occluded):
+def accuracy(folder, clips, occluded, seed_offset=0):
     results = {name: ([], [], [], [], 0.0) for name in ("ours", "csrt", "linear")}
     idx = [names.POINT_INDEX[p] for p in JOINTS]
     n_segments = 0
@@ -241,7 +257,7 @@ def accuracy(folder, clips, occluded):
         doc = json.loads(Path(capture_path).read_text())
         keyframes = doc["actors"][0]["keyframes"]
         if occluded:
-            frames, mask = occlude(frames, truth, keyframes, 0.3, seed)
+            frames, mask = occlude(frames, truth, keyframes, 0.3, seed + seed_offset)
             video = Path(capture_path).parent / "occluded.avi"
             write_video(frames, video)
             doc["video"]["path"] = video.name
@@ -286,9 +302,10 @@ def timing(folder, repeats=5):
     walls, cpus = [], []
     for _ in range(repeats):
         w0, c0 = time.perf_counter(), time.process_time()
-        Q = quantize(seg, OPTIONS.bins)
-        gray = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in seg]
-        res = track_segment(Q, model, uv[0], uv[-1], options=OPTIONS, gray=gray)
+        with one_thread():       # as the stage runs (solvers.tracking.pipeline)
+            Q = quantize(seg, OPTIONS.bins)
+            gray = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in seg]
+            res = track_segment(Q, model, uv[0], uv[-1], options=OPTIONS, gray=gray)
         walls.append(time.perf_counter() - w0)
         cpus.append(time.process_time() - c0)
     e = np.linalg.norm(res.uv[1:-1] - uv[1:-1], axis=2)
@@ -308,6 +325,11 @@ def main(argv=None):
     parser.add_argument("--timing", action="store_true", help="only the timing")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a TrackOptions field (Python literal), e.g. init='linear'")
+    parser.add_argument("--extra", action="store_true",
+                        help="the second set of clips (other excerpts, azimuths, walk and jump)")
+    parser.add_argument("--occlusion-seed", type=int, default=0, metavar="OFFSET",
+                        help="add OFFSET to every clip's occluder seed (other occluders)")
+    parser.add_argument("--no-timing", action="store_true", help="skip the timing")
     args = parser.parse_args(argv)
     global OPTIONS
     import ast
@@ -326,15 +348,17 @@ def main(argv=None):
         print(f"skipped: {EVALDATA} not found")
         return 0
     with tempfile.TemporaryDirectory(prefix="vm_track_bench_") as folder:
-        timing(folder)
+        if not args.no_timing:
+            timing(folder)
         if args.timing:
             return 0
-        clips = CLIPS[:1] + CLIPS[-1:] if args.quick else CLIPS
+        clips = EXTRA_CLIPS if args.extra else CLIPS
+        clips = clips[:1] + clips[-1:] if args.quick else clips
         print("clean videos (per clip: mean/p90/max px, lost fraction):")
         accuracy(folder, clips, occluded=False)
         if not args.quick:
-            print("30 % of frames partly occluded:")
-            accuracy(folder, clips, occluded=True)
+            print(f"30 % of frames partly occluded (occluder seeds + {args.occlusion_seed}):")
+            accuracy(folder, clips, occluded=True, seed_offset=args.occlusion_seed)
     return 0
 
 

@@ -23,8 +23,6 @@ _LK = dict(winSize=(21, 21), maxLevel=3,
 # flow is only needed near the points: a crop this far around them keeps
 # every pyramid level's window inside (the pyramid build dominates the cost)
 _MARGIN = 64
-# margin around the keyframe positions when the points' path is unknown
-SEARCH_MARGIN = 160
 
 
 def crop_frames(gray, X, margin=_MARGIN):
@@ -145,11 +143,13 @@ def local_motion(gray, X):
     P = X.shape[1]
     motion = np.zeros((T, P, 2))
     error = np.full((T, P), np.inf)
-    crop, origin = crop_frames(gray, X)
     for t in range(T):
+        # a crop per pair of frames: a body crossing the image needs only its
+        # own surroundings at each step (the pyramids' cost grows with area)
+        crop, origin = crop_frames(gray[t:t + 2], X[t:t + 2])
         p0 = (X[t] - 0.5 - origin).astype(np.float32).reshape(-1, 1, 2)
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(crop[t], crop[t + 1], p0, None, **_LK)
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(crop[t + 1], crop[t], p1, None, **_LK)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(crop[0], crop[1], p0, None, **_LK)
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(crop[1], crop[0], p1, None, **_LK)
         ok = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1)
         motion[t] = (p1 - p0).reshape(-1, 2)
         fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)

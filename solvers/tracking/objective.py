@@ -32,14 +32,14 @@ and its ``beta``), so they are handed to the solver compressed: with
 ``J_g = Q_g R_g`` (thin QR), the residuals ``Q_g^T r_g`` (five) and
 ``sqrt(|r_g|^2 - |Q_g^T r_g|^2)`` (one, constant to first order) give the same
 cost and exactly the same Gauss-Newton model, ``|r + J s|^2``, as the ``M``
-originals.  The Jacobian shrinks from ``M`` to six rows per region and
-``lsmr`` runs on a matrix a dozen times smaller.
+originals.  The Jacobian shrinks from ``M`` to six rows per region, and so
+does the work of forming ``J^T J`` (:mod:`.solve`).
 """
 
 import numpy as np
 import scipy.sparse as sp
 
-from .features import disc_histograms, ellipse_histograms
+from .features import region_histograms
 
 __all__ = ["SegmentProblem"]
 
@@ -221,39 +221,34 @@ class SegmentProblem:
 
         # state smoothness: rows (t=1..T-1, p, k), residual s*(X[t-1] - 2X[t] + X[t+1])
         s_e = np.sqrt(2.0 * self.lambda_e)
+        t_, p_ = np.meshgrid(np.arange(1, self.T), np.arange(self.P), indexing="ij")
+        near = self.free[t_ - 1, p_] | self.free[t_, p_] | self.free[t_ + 1, p_]
+        t_, p_ = t_[near], p_[near]
+        st = np.stack([np.repeat(t_, 2), np.repeat(p_, 2), np.tile([0, 1], len(t_))], axis=1)
+        n_rows = len(st)
         rows, cols_s, vals = [], [], []
-        r_id = 0
-        self._smooth_rows = []
-        for t in range(1, self.T):
-            for p in range(self.P):
-                if not (self.free[t - 1, p] or self.free[t, p] or self.free[t + 1, p]):
-                    continue
-                for k in range(2):
-                    for dt, c in ((-1, 1.0), (0, -2.0), (1, 1.0)):
-                        v = self.var[t + dt, p, k]
-                        if v >= 0:
-                            rows.append(r_id)
-                            cols_s.append(v)
-                            vals.append(s_e * c)
-                    self._smooth_rows.append((t, p, k))
-                    r_id += 1
-        self.n_smooth_rows = r_id
-        smooth = sp.csr_matrix((vals, (rows, cols_s)), shape=(r_id, self.n))
+        for dt, c in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+            v = self.var[st[:, 0] + dt, st[:, 1], st[:, 2]]
+            ok = v >= 0
+            rows.append(np.flatnonzero(ok))
+            cols_s.append(v[ok])
+            vals.append(np.full(int(ok.sum()), s_e * c))
+        self.n_smooth_rows = n_rows
+        smooth = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_s))),
+                               shape=(n_rows, self.n))
+        self._smooth_rows = st
         # beta smoothness: rows (t=0..T-1, r): s*(beta[t+1] - beta[t])
         s_b = np.sqrt(2.0 * self.lambda_beta)
-        rows, cols_b, vals = [], [], []
-        for t in range(self.T):
-            for r in range(R):
-                i = t * R + r
-                if t >= 1:
-                    rows.append(i)
-                    cols_b.append(self.n_x + (t - 1) * R + r)
-                    vals.append(-s_b)
-                if t + 1 <= self.T - 1:
-                    rows.append(i)
-                    cols_b.append(self.n_x + t * R + r)
-                    vals.append(s_b)
-        bsm = sp.csr_matrix((vals, (rows, cols_b)), shape=(self.T * R, self.n))
+        tb, rb = np.meshgrid(np.arange(self.T), np.arange(R), indexing="ij")
+        tb, rb = tb.reshape(-1), rb.reshape(-1)
+        row_b = tb * R + rb
+        lo_ = tb >= 1
+        hi_ = tb + 1 <= self.T - 1
+        bsm = sp.csr_matrix(
+            (np.concatenate([np.full(int(lo_.sum()), -s_b), np.full(int(hi_.sum()), s_b)]),
+             (np.concatenate([row_b[lo_], row_b[hi_]]),
+              np.concatenate([self.n_x + (tb[lo_] - 1) * R + rb[lo_], self.n_x + tb[hi_] * R + rb[hi_]]))),
+            shape=(self.T * R, self.n))
         self.n_beta_rows = self.T * R
         # motion: rows (t, p, k) with a weight and a free end
         mw = self.motion_weight
@@ -262,18 +257,19 @@ class SegmentProblem:
         self._mot_t, self._mot_p = tp[:, 0], tp[:, 1]
         s_m = np.repeat(np.sqrt(2.0 * mw[tp[:, 0], tp[:, 1]]), 2)
         self._mot_s = s_m
+        mt = np.repeat(tp[:, 0], 2)
+        mp = np.repeat(tp[:, 1], 2)
+        mk = np.tile([0, 1], len(tp))
         rows, cols_m, vals = [], [], []
-        for i, (t, p) in enumerate(tp):
-            for k in range(2):
-                r = 2 * i + k
-                for tt, c in ((t, -1.0), (t + 1, 1.0)):
-                    v = self.var[tt, p, k]
-                    if v >= 0:
-                        rows.append(r)
-                        cols_m.append(v)
-                        vals.append(c * s_m[r])
+        for dt, c in ((0, -1.0), (1, 1.0)):
+            v = self.var[mt + dt, mp, mk]
+            ok = v >= 0
+            rows.append(np.flatnonzero(ok))
+            cols_m.append(v[ok])
+            vals.append(c * s_m[ok])
         self.n_motion_rows = 2 * len(tp)
-        mot = sp.csr_matrix((vals, (rows, cols_m)), shape=(self.n_motion_rows, self.n))
+        mot = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_m))),
+                            shape=(self.n_motion_rows, self.n))
         const = sp.vstack([smooth, bsm, mot]).tocsr()
         self._const_data = const.data
         self._const_indices = const.indices
@@ -283,8 +279,8 @@ class SegmentProblem:
                                         self._const_indices]).astype(np.int64)
         self.m = (self.n_hist_rows + self.n_length_rows + self.n_smooth_rows + self.n_beta_rows
                   + self.n_motion_rows)
-        st = np.array(self._smooth_rows, np.int64).reshape(-1, 3)
-        self._smooth_t, self._smooth_p, self._smooth_k = st.T if len(st) else (st[:, 0],) * 3
+        st = np.asarray(self._smooth_rows, np.int64).reshape(-1, 3)
+        self._smooth_t, self._smooth_p, self._smooth_k = st[:, 0], st[:, 1], st[:, 2]
 
     # --------------------------------------------------------------- features
     def histograms(self, X, jacobian=True):
@@ -297,31 +293,27 @@ class SegmentProblem:
         tt = np.arange(1, self.T)
         p = np.empty((n_in, self.R, M))
         dp = np.zeros((n_in, self.R, M, 4)) if jacobian else None
-        if G:
-            a = X[tt][:, self.ends[:, 0]].reshape(-1, 2)
-            b = X[tt][:, self.ends[:, 1]].reshape(-1, 2)
-            fi = np.repeat(tt, G)
-            hh = self.half_height[tt].reshape(-1)
-            st = np.tile(self.stride[:G], n_in)
-            pg, dpg = ellipse_histograms(self.Q, fi, a, b, hh, M, self.alpha, st, jacobian)
-            p[:, :G] = pg.reshape(n_in, G, M)
-            if jacobian:
-                dp[:, :G] = dpg.reshape(n_in, G, M, 4)
-        if D:
-            c = X[tt][:, self.discs].reshape(-1, 2)
-            fi = np.repeat(tt, D)
-            rad = self.radius[tt].reshape(-1)
-            st = np.tile(self.stride[G:], n_in)
-            pd, dpd = disc_histograms(self.Q, fi, c, rad, M, st, jacobian)
-            p[:, G:] = pd.reshape(n_in, D, M)
-            if jacobian:
-                dp[:, G:, :, :2] = dpd.reshape(n_in, D, M, 2)
+        a = X[tt][:, self.ends[:, 0]].reshape(-1, 2)
+        b = X[tt][:, self.ends[:, 1]].reshape(-1, 2)
+        c = X[tt][:, self.discs].reshape(-1, 2)
+        pg, dpg, pd, dpd = region_histograms(
+            self.Q, np.repeat(tt, G), a, b, self.half_height[tt].reshape(-1), self.alpha,
+            np.tile(self.stride[:G], n_in), np.repeat(tt, D), c, self.radius[tt].reshape(-1),
+            np.tile(self.stride[G:], n_in), M, jacobian)
+        p[:, :G] = pg.reshape(n_in, G, M)
+        p[:, G:] = pd.reshape(n_in, D, M)
+        if jacobian:
+            dp[:, :G] = dpg.reshape(n_in, G, M, 4)
+            dp[:, G:, :, :2] = dpd.reshape(n_in, D, M, 2)
         return p, dp
 
     def distances(self, z):
         """Bhattacharyya distance of every region at every frame ``(T+1, R)`` (0 at keys)."""
         X, beta = self.unpack(z)
-        p, _ = self.histograms(X, jacobian=False)
+        if self._cache_key == z.tobytes():      # the solver's last evaluation: no new histograms
+            p = self._cache["p"]
+        else:
+            p, _ = self.histograms(X, jacobian=False)
         b = beta[1:-1, :, None]
         H = (1.0 - b) * self.h0 + b * self.h1
         bc = np.sum(np.sqrt(p * H), axis=2)
@@ -379,7 +371,7 @@ class SegmentProblem:
         res = np.concatenate([res_h.reshape(-1), res_l, res_s, res_b, res_m])
         R6 = np.concatenate([Rf, np.zeros(Rf.shape[:2] + (1, 5))], axis=2)
         data_h = R6[self._hist_mask]
-        out = {"res": res, "X": X, "beta": beta,
+        out = {"res": res, "X": X, "beta": beta, "p": p,
                "data": np.concatenate([data_h, data_l, self._const_data])}
         self._cache_key = key
         self._cache = out

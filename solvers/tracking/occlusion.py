@@ -7,7 +7,7 @@ A point is judged **lost** at a frame, and left unobserved, when
   the position there is only a bridge across the gap; or
 - its confidence falls below ``min_confidence``.
 
-The confidence multiplies three independent checks:
+The confidence multiplies independent checks:
 
 ``appearance``  how much worse the point's disc matches its template than it
                 does typically over the segment:
@@ -16,12 +16,26 @@ The confidence multiplies three independent checks:
                 the way the track does, from the previous frame and to the
                 next: ``1 / (1 + (e / motion_scale)^2)`` with ``e`` the smaller
                 of the two forward-backward flow errors plus the gap between
-                the flow and the track's own step.
+                the flow and the track's own step;
+``agreement``   the distance from the solution to the nearer sequential
+                pass (scale ``agreement_scale`` px, fourth power);
+``consistency`` the distance between the forward and backward sequential
+                passes, in disc radii (a global check: where the passes from
+                the two keyframes part ways, one of them lost the point, and
+                a solution that follows either can be wrong while every
+                local check passes);
+``speed``       the point's mean speed between the keyframes, in disc radii
+                per frame (a point that crosses most of its disc every frame
+                outruns the tracker: motion blur, large steps);
+``neighbour``   a constant factor where one of the point's bones is hidden
+                (an occluder next to the point may have dragged it).
 
-Both are 1 for a point tracked on a clean, textured limb; the appearance
-drops when something covers or changes the point's surroundings, the motion
-check when the tracked position slides over the image instead of moving with
-it.
+The first two are 1 for a point tracked on a clean, textured limb; the
+appearance drops when something covers or changes the point's surroundings,
+the motion check when the tracked position slides over the image instead of
+moving with it.  The last three were added against the wrong-but-confident
+positions of the benchmark (``docs/design/tracking.md``, *Occlusion and
+confidence*).
 """
 
 from dataclasses import dataclass
@@ -47,6 +61,15 @@ class ConfidenceOptions:
     agreement_scale : float
         Distance (px) between the solution and the nearer sequential pass at
         which the agreement factor halves.
+    disagreement_scale : float
+        Distance between the two sequential passes, in disc radii, at which
+        the consistency factor halves (0: off).
+    speed_scale : float
+        A point's mean speed between the keyframes, in disc radii per frame,
+        at which the speed factor halves (0: off).
+    neighbour_hidden : float
+        Factor on the confidence of a point at a frame where one of its
+        bones is hidden (1: off).
     min_confidence : float
         Points below this are reported lost.
     """
@@ -54,6 +77,9 @@ class ConfidenceOptions:
     appearance_scale: float = 0.12
     motion_scale: float = 3.0
     agreement_scale: float = 6.0
+    disagreement_scale: float = 1.75
+    speed_scale: float = 0.7
+    neighbour_hidden: float = 0.6
     min_confidence: float = 0.4
 
 
@@ -94,11 +120,34 @@ def point_confidence(model, result, options=ConfidenceOptions()):
         e_out = e[1:]     # this one -> next frame
         e_best = np.minimum(e_in, e_out)
         conf[1:-1] *= 1.0 / (1.0 + (e_best / options.motion_scale) ** 2)
+    radius = result.point_radius
+    if radius is None:
+        radius = np.full((T1, P), np.inf)     # no scale known: the scaled checks are off
     if result.passes is not None:
         fwd, bwd = result.passes
         g = np.minimum(np.linalg.norm(result.uv[1:-1] - fwd, axis=2),
                        np.linalg.norm(result.uv[1:-1] - bwd, axis=2))
         conf[1:-1] *= 1.0 / (1.0 + (g / options.agreement_scale) ** 4)
+        if options.disagreement_scale > 0:
+            # passes from the two keyframes that part ways: at least one lost
+            # the point, and a solution that follows either may be wrong
+            # while it looks right (smooth, matching, moving with the image)
+            fb = np.linalg.norm(fwd - bwd, axis=2)
+            conf[1:-1] *= 1.0 / (1.0 + (fb / (options.disagreement_scale * radius[1:-1])) ** 8)
+    if options.speed_scale > 0 and T1 > 2:
+        # a point that crosses most of its own disc every frame outruns the
+        # kernel tracker (motion blur, large steps): add keyframes there
+        speed = np.linalg.norm(result.uv[-1] - result.uv[0], axis=1) / (T1 - 1)
+        scale = options.speed_scale * radius.mean(axis=0)
+        conf[1:-1] *= 1.0 / (1.0 + (speed / scale) ** 8)[None]
+    if options.neighbour_hidden != 1.0 and G:
+        # a bone of the point is hidden: the occluder covers part of the
+        # point's surroundings, and its own disc may be dragged by it
+        near = np.zeros((T1, P), bool)
+        for g, (a, b) in enumerate(model.bone_ends):
+            near[:, a] |= result.hidden[:, g]
+            near[:, b] |= result.hidden[:, g]
+        conf = np.where(near, options.neighbour_hidden * conf, conf)
     lost = point_hidden(model, result.hidden) | (conf < options.min_confidence)
     lost[0] = lost[-1] = False
     conf[0] = conf[-1] = 1.0

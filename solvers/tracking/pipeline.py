@@ -32,7 +32,7 @@ from ..formats import DocumentError, Observations, validate_video
 from .features import quantize
 from .model import build_model
 from .occlusion import ConfidenceOptions, point_confidence
-from .segment import TrackOptions, track_segment
+from .segment import TrackOptions, one_thread, track_segment
 from .video import read_frames
 
 __all__ = ["track_capture", "check_capture", "stale_segments", "segments_to_track"]
@@ -103,9 +103,10 @@ def segments_to_track(actor, segments=None):
     Parameters
     ----------
     actor : Actor
-    segments : None, "stale" or iterable of int
+    segments : None, "stale", range or iterable of int
         None: all; ``"stale"``: :func:`stale_segments`; frame numbers: the
-        segments containing them (a keyframe selects both its segments).
+        segments containing them (a keyframe selects both its segments); a
+        ``range(lo, hi + 1)``: the segments overlapping frames ``lo..hi``.
     """
     ks = list(actor.keyframes)
     pairs = list(zip(ks[:-1], ks[1:]))
@@ -115,6 +116,12 @@ def segments_to_track(actor, segments=None):
         if segments != "stale":
             raise ValueError(f"segments: expected None, 'stale' or frame numbers, got {segments!r}")
         return stale_segments(actor)
+    if isinstance(segments, range) and segments.step == 1:
+        # a span of frames (the command line's --segments LO..HI): overlap
+        if not len(segments):
+            return []
+        lo, hi = segments[0], segments[-1]
+        return [(a, b) for a, b in pairs if a <= hi and lo <= b]
     frames = [int(f) for f in segments]
     return [(a, b) for a, b in pairs if any(a <= f <= b for f in frames)]
 
@@ -251,7 +258,9 @@ def track_capture(capture, log, segments=None, options=TrackOptions(),
         if not pairs:
             continue
         try:
-            new_obs, done = _track_actor(capture, actor, pairs, log, options, confidence, done, total)
+            with one_thread():
+                new_obs, done = _track_actor(capture, actor, pairs, log, options, confidence,
+                                             done, total)
         except (ValueError, np.linalg.LinAlgError) as e:
             if isinstance(e, DocumentError):
                 raise

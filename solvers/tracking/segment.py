@@ -2,26 +2,51 @@
 
 Problem statement in :mod:`.objective`; this module sets it up (region sizes,
 sampling strides, keyframe templates, user constraints, the start), solves it
-with ``scipy.optimize.least_squares`` (trust-region reflective, analytic
-sparse Jacobian, ``lsmr``), and runs the occlusion pass: regions whose
+with a bounded Levenberg-Marquardt method (:mod:`.solve`: analytic sparse
+Jacobian, banded Cholesky steps; ``scipy.optimize.least_squares`` with
+``solver="trf"``), and runs the occlusion pass: regions whose
 histogram ends far from its template are hidden at that frame, so their weight
 is lowered, the hidden points restart from a bridge across the gap and the
 segment is solved again, which lets the smoothness and length terms carry
 them instead of the occluder dragging them away.
 """
 
+import contextlib
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from ..blas_threads import single_blas_thread
+
 from .features import DEFAULT_BINS, HistogramBins, disc_histograms, ellipse_histograms
-from .model import region_sizes
+from .model import DISC_RADIUS_M, image_scale, region_sizes
 from .objective import SegmentProblem
 from .sequential import sequential_guess
+from .solve import levenberg_marquardt
 from .flow import flow_guess, local_motion
 
-__all__ = ["TrackOptions", "SegmentResult", "track_segment"]
+__all__ = ["TrackOptions", "SegmentResult", "track_segment", "one_thread"]
+
+
+@contextlib.contextmanager
+def one_thread():
+    """Context in which OpenBLAS and OpenCV use one thread each.
+
+    The work is many small batched products, factorisations and pyramids:
+    thread pools only add synchronisation, and on a machine whose cores are
+    busy with other jobs they only compete for them (measured: a 20-frame
+    segment 0.50 s wall with the pools, 0.37 s without, on an idle 2-core
+    machine).
+    """
+    n_cv = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with single_blas_thread():
+            yield
+    finally:
+        cv2.setNumThreads(n_cv)
 
 
 @dataclass(frozen=True)
@@ -52,8 +77,9 @@ class TrackOptions:
     max_nfev : int
         Evaluation budget of one least-squares solve.
     lsmr_iterations : int
-        Iteration cap of the inexact trust-region step (``lsmr``): a rough
-        step is enough far from the optimum and costs a fraction.
+        With ``solver="trf"``: iteration cap of the inexact trust-region
+        step (``lsmr``): a rough step is enough far from the optimum and
+        costs a fraction.
     occlusion_distance : float
         A region whose distance to its template exceeds this, and
         ``occlusion_ratio`` times its lower quartile over the segment, is taken as
@@ -76,6 +102,8 @@ class TrackOptions:
     sequential_every : int
         The sequential start solves every this many frames (the flow
         prediction spans the gap) and interpolates the rest.
+    sequential_iterations : int
+        Levenberg-Marquardt steps per frame of the sequential start.
     first_pass_nfev : int
         Evaluation budget of the first solve when a second one follows.
     joint_discs : bool
@@ -88,6 +116,14 @@ class TrackOptions:
     motion_tolerance : float
         Forward-backward flow error (px) at which a flow measurement's weight
         halves.
+    first_pass_flow : bool
+        Measure the local flow for the first solve too (at the start);
+        off, the first solve has no flow term and the flow is measured once,
+        at its solution.
+    solver : {"lm", "trf"}
+        ``"lm"``: Levenberg-Marquardt with a banded Cholesky step
+        (:mod:`.solve`); ``"trf"``: ``scipy.optimize.least_squares``'
+        trust-region reflective method with ``lsmr`` (the first version).
     """
 
     sigma: float = 0.25
@@ -107,10 +143,13 @@ class TrackOptions:
     lambda_length: float = 0.01
     sequential_sampling: float = 0.4
     sequential_every: int = 1
+    sequential_iterations: int = 3
     joint_discs: bool = True
     first_pass_nfev: int = 4
     motion_weight: float = 0.05
     motion_tolerance: float = 0.5
+    solver: str = "lm"
+    first_pass_flow: bool = False
 
 
 @dataclass
@@ -143,6 +182,10 @@ class SegmentResult:
     passes : tuple of two ndarray (T-1, P, 2) or None
         The forward and backward frame-by-frame tracks of the sequential
         start (in-between frames), when it was used.
+    point_radius : ndarray (T+1, P) or None
+        Radius of the disc around each point (px; for a point without a
+        disc, the radius one would have): the image scale the confidence
+        measures distances in.
     """
 
     uv: np.ndarray
@@ -156,6 +199,7 @@ class SegmentResult:
     flow: object = None
     flow_error: object = None
     passes: object = None
+    point_radius: object = None
 
 
 def _templates(Q, model, uv, k, half_height, radius, stride, alpha, M):
@@ -279,6 +323,11 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
     -------
     SegmentResult
     """
+    with one_thread():
+        return _track_segment(Q, model, uv0, uv1, constraints, options, sizes, guess, gray)
+
+
+def _track_segment(Q, model, uv0, uv1, constraints, options, sizes, guess, gray):
     Q = np.asarray(Q)
     T = Q.shape[0] - 1
     H = Q.shape[1]
@@ -290,6 +339,8 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
                          "between its keyframes")
     if options.init not in ("sequential", "flow", "linear"):
         raise ValueError(f"init: expected 'sequential', 'flow' or 'linear', got {options.init!r}")
+    if options.solver not in ("lm", "trf"):
+        raise ValueError(f"solver: expected 'lm' or 'trf', got {options.solver!r}")
     if options.init == "flow" and gray is None:
         raise ValueError("init 'flow' needs the gray frames (gray=...)")
     if sizes is None:
@@ -300,6 +351,13 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
     w = np.linspace(0.0, 1.0, T + 1)[:, None]
     half_height = (1 - w) * np.asarray(hh0, float)[None] + w * np.asarray(hh1, float)[None]
     radius = (1 - w) * np.asarray(rad0, float)[None] + w * np.asarray(rad1, float)[None]
+
+    if len(model.discs):
+        point_radius = np.repeat(radius.mean(axis=1, keepdims=True), P, axis=1)
+    else:
+        r0 = DISC_RADIUS_M * options.disc_scale * image_scale(model, uv0, H)
+        r1 = DISC_RADIUS_M * options.disc_scale * image_scale(model, uv1, H)
+        point_radius = np.repeat((1 - w) * r0 + w * r1, P, axis=1)
 
     state = np.zeros((T + 1, P, 2))
     state[0] = uv0
@@ -342,6 +400,9 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
                               bone_length=bone_length, lambda_length=options.lambda_length)
 
     def solve(prob, z, budget):
+        if options.solver == "lm":
+            return levenberg_marquardt(prob.fun, prob.jac, z, prob.bounds(), max_nfev=budget,
+                                       xtol=1e-4, ftol=1e-4)
         return least_squares(prob.fun, z, jac=prob.jac, bounds=prob.bounds(), method="trf",
                              tr_solver="lsmr", tr_options={"maxiter": options.lsmr_iterations},
                              x_scale="jac", max_nfev=budget, xtol=1e-4, ftol=1e-4)
@@ -357,7 +418,8 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
             _templates(Q, model, uv1, T, half_height[-1], radius[-1], coarse, options.alpha, M)])
         guess, fwd, bwd = sequential_guess(Q, model, uv0, uv1, coarse_templates, half_height[mid],
                                            radius[mid], coarse, options.alpha, options.sigma,
-                                           gray=gray, every=options.sequential_every)
+                                           iters=options.sequential_iterations, gray=gray,
+                                           every=options.sequential_every)
         passes = (fwd, bwd)
     elif guess is None and options.init == "flow" and gray is not None:
         guess, fwd, bwd = flow_guess(gray, uv0, uv1)
@@ -367,7 +429,7 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
     hidden = np.zeros((T + 1, model.n_regions), bool)
     if prob.n == 0:
         return SegmentResult(state, prob.distances(z), hidden, prob.unpack(z)[1], -2,
-                             "every position is fixed", 0, 0.0)
+                             "every position is fixed", 0, 0.0, point_radius=point_radius)
     nfev = 0
     # a short solve from the start, the occlusion judgement, then the solve
     # that counts (hidden regions down-weighted, flow measured again)
@@ -379,7 +441,8 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
         # points now are
         X = _bridge(X, lost, free)
         weight = np.where(hidden, options.occluded_weight, 1.0)
-        prob = problem(weight, X if use_motion else None, lost)
+        measure = use_motion and (attempt == 1 or options.first_pass_flow)
+        prob = problem(weight, X if measure else None, lost)
         z = np.concatenate([X[free].reshape(-1), beta[1:-1].reshape(-1)])
         sol = solve(prob, z, options.first_pass_nfev if attempt == 0 else options.max_nfev)
         nfev += sol.nfev
@@ -401,4 +464,4 @@ def track_segment(Q, model, uv0, uv1, constraints=None, options=TrackOptions(),
     return SegmentResult(uv=X, distance=distance, hidden=hidden, beta=beta,
                          status=int(sol.status), message=str(sol.message), nfev=nfev,
                          cost=float(sol.cost), flow=flow, flow_error=flow_error,
-                         passes=passes)
+                         passes=passes, point_radius=point_radius)

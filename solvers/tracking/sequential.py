@@ -16,7 +16,7 @@ trusted most near its own keyframe and where its histograms match better.
 import numpy as np
 
 from . import flow
-from .features import disc_histograms, ellipse_histograms
+from .features import region_histograms
 from .objective import EPS
 
 __all__ = ["sequential_guess"]
@@ -72,23 +72,19 @@ class _FrameProblem:
         G, D, M = self.G, self.D, self.M
         R = G + D
         p = np.empty((K, R, M))
-        dp = np.zeros((K, R, M, 4))
-        if G:
-            a = X[:, self.model.bone_ends[:, 0]].reshape(-1, 2)
-            b = X[:, self.model.bone_ends[:, 1]].reshape(-1, 2)
-            pg, dpg = ellipse_histograms(self.Q, np.repeat(fi, G), a, b,
-                                         np.tile(self.hh, K), M, self.alpha,
-                                         np.tile(self.stride[:G], K), jacobian)
-            p[:, :G] = pg.reshape(K, G, M)
-            if jacobian:
-                dp[:, :G] = dpg.reshape(K, G, M, 4)
-        if D:
-            c = X[:, self.model.discs].reshape(-1, 2)
-            pd, dpd = disc_histograms(self.Q, np.repeat(fi, D), c, np.tile(self.rad, K), M,
-                                      np.tile(self.stride[G:], K), jacobian)
-            p[:, G:] = pd.reshape(K, D, M)
-            if jacobian:
-                dp[:, G:, :, :2] = dpd.reshape(K, D, M, 2)
+        a = X[:, self.model.bone_ends[:, 0]].reshape(-1, 2)
+        b = X[:, self.model.bone_ends[:, 1]].reshape(-1, 2)
+        c = X[:, self.model.discs].reshape(-1, 2)
+        pg, dpg, pd, dpd = region_histograms(
+            self.Q, np.repeat(fi, G), a, b, np.tile(self.hh, K), self.alpha,
+            np.tile(self.stride[:G], K), np.repeat(fi, D), c, np.tile(self.rad, K),
+            np.tile(self.stride[G:], K), M, jacobian)
+        p[:, :G] = pg.reshape(K, G, M)
+        p[:, G:] = pd.reshape(K, D, M)
+        if jacobian:
+            dp = np.zeros((K, R, M, 4))
+            dp[:, :G] = dpg.reshape(K, G, M, 4)
+            dp[:, G:, :, :2] = dpd.reshape(K, D, M, 2)
         sp_ = np.sqrt(p + EPS)
         f = (sp_ - np.sqrt(H + EPS)) * self.scale
         z = np.sum(f * f, axis=2)
@@ -150,17 +146,21 @@ def _track_both(fp, uv0, uv1, templates, T, lam, iters, predict=None, every=1):
         mu = np.full(2, 1e-3)
         c, g, Hm = fp.evaluate(fi, x, H, weight)
         done = np.zeros(2, bool)
-        for _ in range(iters):
+        for it in range(iters):
             grad = g + 2.0 * lam * (x - pred).reshape(2, -1)
             A = Hm + 2.0 * lam * eye
             A = A + mu[:, None, None] * (np.diagonal(A, axis1=1, axis2=2)[:, :, None] * eye)
             step = -np.linalg.solve(A, grad[..., None])[..., 0].reshape(2, P, 2)
             step[done] = 0.0
             xn = x + step
-            cn, gn, Hn = fp.evaluate(fi, xn, H, weight)
+            last_step = it == iters - 1
+            # after the last step only the cost decides: no derivatives
+            cn, gn, Hn = fp.evaluate(fi, xn, H, weight, jacobian=not last_step)
             better = (cn + lam * np.sum((xn - pred) ** 2, axis=(1, 2))
                       < c + lam * np.sum((x - pred) ** 2, axis=(1, 2))) & ~done
-            x[better], c[better], g[better], Hm[better] = xn[better], cn[better], gn[better], Hn[better]
+            x[better], c[better] = xn[better], cn[better]
+            if not last_step:
+                g[better], Hm[better] = gn[better], Hn[better]
             mu = np.where(better, np.maximum(mu / 3.0, 1e-6), mu * 4.0)
             done |= better & (np.max(np.abs(step), axis=(1, 2)) < 0.05)
             if done.all():
@@ -218,10 +218,11 @@ def sequential_guess(Q, model, uv0, uv1, templates, half_height, radius, stride,
     fp = _FrameProblem(Q, model, half_height, radius, stride, alpha, sigma, M)
     predict = None
     if gray is not None:
-        crop, origin = flow.crop_frames(gray, np.stack([uv0, uv1]), margin=flow.SEARCH_MARGIN)
-
         def predict(a, b, X):
-            return flow.displacement(crop[a], crop[b], X - origin)
+            # a crop around the points themselves: the pyramids are built
+            # on it, and their cost grows with its area
+            crop, origin = flow.crop_frames([gray[a], gray[b]], X)
+            return flow.displacement(crop[0], crop[1], X - origin)
 
     fwd, bwd = _track_both(fp, np.asarray(uv0, float), np.asarray(uv1, float), templates, T,
                            lam, iters, predict, every)

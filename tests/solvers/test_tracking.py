@@ -6,6 +6,7 @@ for a lone point); the stage end to end on a scene from ``solvers.scenes``
 (textured capsule body, motion blur) and through ``python -m solvers track``.
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
-from solvers.formats import DocumentError, Observations, load_capture, parse_capture
+from solvers.formats import DocumentError, Observations, load_capture, parse_capture, save_capture
 from solvers.log import Log
 from solvers.names import POINT_INDEX
 from solvers.tracking.features import (DEFAULT_BINS, HistogramBins, disc_histograms,
@@ -472,6 +473,44 @@ def test_command_line_track(scene, tmp_path):
     assert r.returncode == 2
     assert "video.path" in r.stderr and "nowhere.mp4" in r.stderr
     assert not (tmp_path / "x.json").exists()
+
+
+def test_command_line_retracks_only_the_segments_overlapping_a_frame_range(scene, tmp_path):
+    tracked = tmp_path / "tracked.json"
+    r = subprocess.run([sys.executable, "-m", "solvers", "track", scene.capture_path, "-o", str(tracked)],
+                       cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    # the user drags the knee at frame 22 (segment 16..31) and re-tracks frames 20..25
+    knee = POINT_INDEX["knee.L"]
+    truth_uv = scene.ground_truth.uv[scene.ground_truth.index(22)][knee]
+    capture = load_capture(str(tracked))
+    actor = capture.actors[0]
+    drag = Observations([22], [knee], [truth_uv + (3.0, 0.0)], ["drag"])
+    dragged = tmp_path / "dragged.json"
+    actor = dataclasses.replace(actor, observations=Observations.concat(actor.observations, drag))
+    save_capture(str(dragged), dataclasses.replace(capture, actors=[actor]))
+    out = tmp_path / "again.json"
+    r = subprocess.run([sys.executable, "-m", "solvers", "track", str(dragged), "-o", str(out),
+                        "--segments", "20..25"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    o0, o1 = actor.observations, load_capture(str(out)).actors[0].observations
+    first0 = o0.select((o0.source == "track") & (o0.frame < 16))
+    first1 = o1.select((o1.source == "track") & (o1.frame < 16))
+    assert len(first0) > 0 and first0 == first1               # the other segment is the input's
+    at = o1.select((o1.frame == 22) & (o1.point == knee))
+    assert list(at.source) == ["drag"]                        # re-tracked through the drag
+    assert stale_segments(load_capture(str(out)).actors[0]) == []
+    # bad ranges: exit 2, one line naming --segments, nothing written
+    for bad in ("40..50", "25..20", "abc"):
+        x = tmp_path / "x.json"
+        r = subprocess.run([sys.executable, "-m", "solvers", "track", str(dragged), "-o", str(x),
+                            "--segments", bad], cwd=REPO, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 2, (bad, r.stderr)
+        assert "--segments" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert not x.exists()
+    assert segments_to_track(actor, range(17, 21)) == [(16, 31)]
+    assert segments_to_track(actor, range(10, 21)) == [(1, 16), (16, 31)]
+    assert segments_to_track(actor, range(32, 40)) == []
 
 
 def test_reading_past_the_end_of_the_video_names_the_frame(tmp_path):
