@@ -45,6 +45,7 @@ class VIDEOMOCAP_PT_solve(_Panel, bpy.types.Panel):
         track.mode = settings.track_mode
         track.limbs = settings.track_limbs
         track.points = settings.track_points
+        track.segments = settings.track_segments
         col.operator("videomocap.interpolate", icon='IPO_BEZIER')
         col.operator("videomocap.solve_all", icon='PLAY')
         layout.prop(settings, "all_actors")
@@ -67,6 +68,7 @@ class VIDEOMOCAP_PT_solve_tracking(_Panel, bpy.types.Panel):
         layout = self.layout
         settings = context.scene.videomocap_solve
         layout.prop(settings, "track_mode", expand=True)
+        layout.prop(settings, "track_segments", expand=True)
         if settings.track_mode == "LIMBS":
             layout.grid_flow(columns=2, even_columns=True).prop(settings, "track_limbs", expand=True)
         elif settings.track_mode == "POINTS":

@@ -18,6 +18,12 @@ TRACK_MODE_ITEMS = [
     ("LIMBS", "Limbs", "Every point of the chosen limbs"),
     ("POINTS", "Points", "The chosen points"),
 ]
+TRACK_SEGMENT_ITEMS = [
+    ("ALL", "All Segments", "Track between every pair of neighbouring keyframes"),
+    ("CURRENT", "Current Segment",
+     "Track again only between the keyframes around the current frame (both segments at a "
+     "keyframe): after a correction there, every other segment keeps its tracks"),
+]
 PREFILL_ITEMS = [
     ("AUTO", "Tracks, Else Result",
      "Keep the tracked marker of a point where there is one, else place it at the "
@@ -39,6 +45,8 @@ class VIDEOMOCAP_PG_solve(bpy.types.PropertyGroup):
     track_points: EnumProperty(name="Points", items=POINT_ITEMS, options={'ENUM_FLAG'},
                                default=set(names.POINTS),
                                description="Points Track Joints follows")
+    track_segments: EnumProperty(name="Segments", items=TRACK_SEGMENT_ITEMS, default="ALL",
+                                 description="Where Track Joints tracks")
     all_actors: BoolProperty(name="All Actors", default=False,
                              description="Solve every actor of the clip (off: the active actor)")
     show_review: BoolProperty(name="Reprojected Skeleton", default=True,

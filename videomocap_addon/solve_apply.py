@@ -140,7 +140,7 @@ def _write(doc, folder, name):
     return path
 
 
-def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=None):
+def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=None, track_frame=None):
     """Export the capture and build the job of ``kind``; the scene is not changed.
 
     Parameters
@@ -160,6 +160,9 @@ def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=No
     stage : str, optional
         ``"keyframes"`` or ``"all"`` for the reconstruction (``ALL`` and
         ``SEGMENT`` choose by themselves when None).
+    track_frame : int, optional
+        ``TRACK``: track again only the segment(s) around this clip frame
+        (``python -m solvers track --segments``); the others keep their tracks.
 
     Returns
     -------
@@ -190,21 +193,22 @@ def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=No
     plan = Plan(kind, clip.name, list(actors), capture, dict(track_points or {}))
     folder = jobs.new_workdir()
     try:
-        steps = _steps(plan, folder, frame, stage, context.scene.videomocap.use_physics)
+        steps = _steps(plan, folder, frame, stage, context.scene.videomocap.use_physics, track_frame)
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
     return jobs.SolverJob(steps, folder, title=TITLES[kind]), plan, log
 
 
-def _steps(plan, folder, frame, stage, use_physics):
+def _steps(plan, folder, frame, stage, use_physics, track_frame=None):
     capture_path = _write(plan.capture, folder, "capture.json")
     plan.result_path = os.path.join(folder, "result.json")
     plan.tracked_path = os.path.join(folder, "tracked.json")
     if stage is not None:
         use_physics = stage == "all"
     if plan.kind == "TRACK":
-        return [jobs.Step("Track joints", ["track", capture_path, "-o", plan.tracked_path],
+        extra = [] if track_frame is None else ["--segments", str(int(track_frame))]
+        return [jobs.Step("Track joints", ["track", capture_path, "-o", plan.tracked_path, *extra],
                           plan.tracked_path)]
     if plan.kind == "KEYFRAMES":
         return [jobs.Step("Key poses", ["reconstruct", capture_path, "-o", plan.result_path,

@@ -712,3 +712,28 @@ def test_warm_re_solve_failure_is_reported_and_changes_nothing(clip):
     assert reports.levels()[-1] == "ERROR" and "outside" in reports.lines[-1][1]
     assert snapshot(scene) == before
     assert jobs.solver_server().alive()
+
+
+def _markers_by_frame(clip, point):
+    track = clip.tracking.objects[ACTOR].tracks[point]
+    return {m.frame: (round(m.co[0], 7), round(m.co[1], 7), m.mute, m.is_keyed) for m in track.markers}
+
+
+def test_track_current_segment_leaves_the_other_segments_alone(clip, jump):
+    scene = bpy.context.scene
+    keys = sorted(jump.capture["actors"][0]["keyframes"])
+    assert len(keys) >= 3
+    lo, hi = keys[0], keys[1]
+    scene.frame_set(conv.clip_to_scene_frame(clip, (lo + hi) // 2))
+    before = {p: _markers_by_frame(clip, p) for p in ("knee.L", "wrist.R")}
+    assert bpy.ops.videomocap.track_joints(mode="POINTS", points={"knee.L"}, segments="CURRENT") \
+        == {'FINISHED'}
+    after = {p: _markers_by_frame(clip, p) for p in ("knee.L", "wrist.R")}
+    assert after["wrist.R"] == before["wrist.R"]          # not a chosen point
+    outside = {f: v for f, v in before["knee.L"].items() if not lo < f < hi}
+    assert {f: v for f, v in after["knee.L"].items() if not lo < f < hi} == outside
+    # the video is black: the segment's tracks changed (re-tracked), the keyframes' markers did not
+    inside_before = {f: v for f, v in before["knee.L"].items() if lo < f < hi}
+    inside_after = {f: v for f, v in after["knee.L"].items() if lo < f < hi}
+    assert inside_after != inside_before
+    assert all(after["knee.L"][k] == before["knee.L"][k] for k in (lo, hi))

@@ -390,16 +390,21 @@ class VIDEOMOCAP_OT_track_joints(_JobOperator, bpy.types.Operator):
                         default=set(names.LIMBS))
     points: EnumProperty(name="Points", items=props_solve.POINT_ITEMS, options={'ENUM_FLAG'},
                          default=set(names.POINTS))
+    segments: EnumProperty(name="Segments", items=props_solve.TRACK_SEGMENT_ITEMS, default="ALL")
 
     def _job_args(self, context, clip):
+        args = {}
+        if self.segments == "CURRENT":
+            args["track_frame"] = annotation.current_clip_frame(context.scene, clip)
         if self.mode == "ACTOR":
-            return {}
+            return args
         chosen = solve_apply.points_of_limbs(sorted(self.limbs)) if self.mode == "LIMBS" else \
             [p for p in names.POINTS if p in self.points]
         if not chosen:
             raise ValueError("no point to track: choose at least one "
                              + ("limb" if self.mode == "LIMBS" else "point"))
-        return {"track_points": {a: chosen for a in self._actors(context, clip)}}
+        args["track_points"] = {a: chosen for a in self._actors(context, clip)}
+        return args
 
 
 class VIDEOMOCAP_OT_interpolate(_JobOperator, bpy.types.Operator):
