@@ -287,10 +287,12 @@ class Steps:
         for wait in self.wait_job():
             yield wait
         arm = self.apply.result_armature("athlete")
+        outcome = self.jobs.last_outcome
+        frames = self.apply.review(arm).motion.frames if arm is not None else []
         record("the drag's segment is re-solved and merged",
                arm is not None and arm.get(self.apply.REVISION_PROP) != before[1]
-               and "re-solved" in (self.apply.review(arm).motion.diagnostics.get("message") or ""),
-               str(self.jobs.last_outcome))
+               and outcome.get("state") == "SUCCEEDED" and "re-solved" in (outcome.get("text") or "")
+               and len(frames) == 74, str(outcome))
         self.area.tag_redraw()
         yield 0.5
         snap("05_after_drag.png")
