@@ -284,8 +284,13 @@ class Oracle:
         rows += [force, targets]
         cols += [force, targets]
         vals += [np.full(len(force), 2 * self.w_force), np.full(len(targets), 2 * self.w_target)]
-        self.H_const = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                     shape=(lay.nx, lay.nx)).tocsc().tocoo()
+        H = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(lay.nx, lay.nx)).tocsc()
+        # The per-dof blocks are dense products of B-spline bases whose supports mostly do
+        # not overlap: their exact zeros, left in the pattern, made MUMPS couple every
+        # control of a dof across the segment (measured: linear solves 2.3-3.8x slower).
+        H.eliminate_zeros()
+        self.H_const = H.tocoo()
 
     @staticmethod
     def _csc(shape, rows, cols):
