@@ -30,7 +30,10 @@ g| (m/s^2) over frames whose neighbours are airborne too; root residual (max,
 
 Speed: one 20-frame segment (setup + solve), a 100-frame clip (4 keyframes),
 and 50 against 100 frames (the issue asks 2N <= 2.2 x N); each timed
-``--repeat`` times, minimum and median printed: the machine is shared.
+``--repeat`` times, minimum and median of the wall time and of the CPU time
+(this process and its segment workers) printed: the machine is shared, and
+the CPU time is the steadier figure.  ``VIDEOMOCAP_COMPILE=1`` measures the
+opt-in compiled frame Functions (``solvers.interpolation.framemodel``).
 """
 
 import argparse
@@ -160,19 +163,34 @@ def print_table(results):
         print("  " + info)
 
 
+def cpu_seconds():
+    """CPU time of this process and of its finished children (the segment workers)."""
+    import resource
+    a = resource.getrusage(resource.RUSAGE_SELF)
+    b = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
 def timed(fn, repeat):
-    out = []
+    """(wall min, wall median, CPU min, CPU median) over ``repeat`` runs (s)."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         fn()
-        out.append(time.perf_counter() - t0)
-    return min(out), float(np.median(out))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(cpu_seconds() - c0)
+    return min(wall), float(np.median(wall)), min(cpu), float(np.median(cpu))
 
 
 def speed(repeat):
     from solvers.interpolation.transcription import solve_segment
+    from solvers.interpolation import framemodel
+    from solvers.interpolation.solve import default_workers
     motion = load("cmu", quick=False)
-    print("speed (CMU 01_01, 30 fps, 2 px, 11 tracked points; min / median of", repeat, "runs)")
+    mode = (f"compiled frame Functions ({framemodel.compile_flags()})" if framemodel.compile_flags()
+            else "casadi virtual machine")
+    print(f"speed (CMU 01_01, 30 fps, 2 px, 11 tracked points; {mode}; wall and CPU s, min / median of "
+          f"{repeat} runs; load {os.getloadavg()[0]:.1f})")
     clip = replace(motion, points=motion.points[:100], q=motion.q[:100],
                    ground_contacts={k: v[:100] for k, v in motion.ground_contacts.items()})
     doc, truth = make_capture(clip, static_camera(clip), keyframes=[1, 20, 40, 60, 80, 100],
@@ -186,7 +204,8 @@ def speed(repeat):
         t = timed(lambda: box.setdefault("s", solve_segment(prob, seg)), repeat)
         sol = box["s"]
         print(f"  one segment, frames {seg.frames[0]}..{seg.frames[-1]} ({seg.n} frames): "
-              f"{t[0]:.2f} / {t[1]:.2f} s, {sol.iterations} iterations, {sol.status}")
+              f"wall {t[0]:.2f} / {t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f}, {sol.iterations} iterations, "
+              f"{sol.status}")
         if i == 1:
             break
     for n_frames, keys in ((50, [1, 25, 50]), (100, [1, 34, 67, 100])):
@@ -199,8 +218,11 @@ def speed(repeat):
         box = {}
         t = timed(lambda: box.setdefault("r", interpolate(capture, kr, Log())), repeat)
         d = box["r"].actors[0].diagnostics
-        print(f"  clip of {n_frames} frames, {len(keys)} keyframes, 2 processes: {t[0]:.2f} / {t[1]:.2f} s "
-              f"({d['status']}; segments {[s['iterations'] for s in d['segments']]} iterations)")
+        workers = default_workers(len(keys) - 1, pr.Settings())
+        print(f"  clip of {n_frames} frames, {len(keys)} keyframes, {workers} processes: wall {t[0]:.2f} / "
+              f"{t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f} ({d['status']}; segments "
+              f"{[s['iterations'] for s in d['segments']]} iterations; resimulation "
+              f"{d['timings_s'].get('resimulation', 0):.2f} s of the last run)")
 
 
 def main(argv=None):

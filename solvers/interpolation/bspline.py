@@ -5,6 +5,8 @@ A degree-of-freedom trajectory over one segment is ``q(t) = B(t) @ c`` with
 dynamics sees the same accelerations the spline really has.
 """
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -59,8 +61,17 @@ def basis_from_knots(knots, n_frames, dt):
     B0, B1, B2 : ndarray, shape (n_frames, len(knots) - 4)
         Units 1, 1/s, 1/s^2.  At a double knot the acceleration is
         discontinuous; frames never sit on one (breaks are between frames).
+        Read-only: they are shared by every segment of the same length
+        (computed once per process; scipy's per-basis evaluation took
+        about 6 ms of a segment's 0.07 s setup).
     """
+    return _basis(tuple(float(k) for k in np.asarray(knots, float)), int(n_frames), float(dt))
+
+
+@lru_cache(maxsize=256)
+def _basis(knots, n_frames, dt):
     from scipy.interpolate import BSpline
+    knots = np.asarray(knots, float)
     k = 3
     nc = len(knots) - k - 1
     s = np.arange(n_frames, dtype=float)
@@ -73,5 +84,7 @@ def basis_from_knots(knots, n_frames, dt):
             spl = BSpline(knots, c, k, extrapolate=False)
             B[:, j] = spl.derivative(d)(s) if d else spl(s)
         # the right end is included: scipy evaluates the closed interval there
-        out.append(np.nan_to_num(B) / dt ** d)
+        B = np.nan_to_num(B) / dt ** d
+        B.flags.writeable = False
+        out.append(B)
     return tuple(out)

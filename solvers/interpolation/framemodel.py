@@ -34,6 +34,13 @@ Per-frame outputs:
 
 ``frame_functions`` returns the value Function and the one with the
 Jacobians (dense, with respect to ``z``) the Gauss-Newton oracle needs.
+
+Both run in casadi's virtual machine.  Opt-in, for machines with a C
+compiler: ``VIDEOMOCAP_COMPILE=1`` (or ``-O0``..``-O3``) compiles the Jacobian
+and value Functions once per machine into the cache folder and loads them
+instead (:func:`compiled_function`; the Jacobians measured 2.2 against 9.8 ms
+for 20 frames at ``-O1``, 32-45 s to compile).  Without a compiler, or when
+compiling fails, the virtual machine is used (with a ``RuntimeWarning``).
 """
 
 from functools import lru_cache
@@ -170,6 +177,70 @@ def _cached(name, build):
     return out
 
 
+def compile_flags():
+    """Optimisation flag asked for by ``VIDEOMOCAP_COMPILE`` ("1" -> "-O1"), or None (off)."""
+    import os
+    v = os.environ.get("VIDEOMOCAP_COMPILE", "").strip()
+    if v in ("", "0"):
+        return None
+    if v in ("-O0", "-O1", "-O2", "-O3"):
+        return v
+    return "-O1"
+
+
+def compiled_function(fn, tag, flags="-O1", compiler=None):
+    """``fn`` as generated C code compiled into a shared library, loaded with ``casadi.external``.
+
+    The library is kept in :func:`cache_dir` (keyed like the serialized
+    Functions, plus the flags) and built only when missing.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+    tag : str
+        Name of the cache entry.
+    flags : str
+        Optimisation flag for the compiler.
+    compiler : str, optional
+        Default: ``$CC``, else ``cc``.
+
+    Returns
+    -------
+    casadi.Function
+        Same inputs and outputs as ``fn``.
+
+    Raises
+    ------
+    RuntimeError
+        No compiler, or compiling failed (the message says which).
+    """
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    import casadi as ca
+    cc = compiler or os.environ.get("CC") or "cc"
+    if shutil.which(cc) is None:
+        raise RuntimeError(f"VIDEOMOCAP_COMPILE: no C compiler {cc!r} on the PATH; unset it or set CC")
+    folder = cache_dir() or tempfile.gettempdir()
+    name = fn.name()
+    path = os.path.join(folder, f"{tag}-{_cache_key()}{flags.replace('-', '_')}.so")
+    if not os.path.exists(path):
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            cg.add(fn)
+            cg.generate(tmp + os.sep)
+            so = os.path.join(tmp, f"{name}.so")
+            run = subprocess.run([cc, flags, "-shared", "-fPIC", "-o", so, os.path.join(tmp, f"{name}.c")],
+                                 capture_output=True, text=True)
+            if run.returncode != 0:
+                raise RuntimeError(f"VIDEOMOCAP_COMPILE: {cc} failed on {name}: {run.stderr.strip()[:200]}")
+            os.replace(so, path)                 # atomic: a half-written library is never loaded
+    return ca.external(name, path)
+
+
 @lru_cache(maxsize=None)
 def frame_functions(fixed_points=()):
     """Build (once per process) the frame Functions for a set of fixed-contact points.
@@ -191,10 +262,25 @@ def frame_functions(fixed_points=()):
         Structural non-zeros of the four Jacobians.
     """
     fixed_points = tuple(fixed_points)
-    tag = "frame-" + ("_".join(p.replace(".", "") for p in fixed_points) or "none")
-    out = _cached(tag, lambda: _build_frame_functions(fixed_points))
+    tag, out = _vm_functions(fixed_points)
     patterns = {k[len("pattern_"):]: np.asarray(v, bool) for k, v in out.items() if k.startswith("pattern_")}
-    return FrameFunctions(out["values"], out["jacobians"], patterns)
+    fns = {"values": out["values"], "jacobians": out["jacobians"]}
+    flags = compile_flags()
+    if flags is not None:
+        try:
+            fns = {k: compiled_function(f, f"{tag}-{k}", flags) for k, f in fns.items()}
+        except Exception as e:             # any failure: the virtual machine still works
+            import warnings
+            warnings.warn(f"{e}; using casadi's virtual machine", RuntimeWarning, stacklevel=2)
+            fns = {"values": out["values"], "jacobians": out["jacobians"]}
+    return FrameFunctions(fns["values"], fns["jacobians"], patterns)
+
+
+@lru_cache(maxsize=None)
+def _vm_functions(fixed_points):
+    """(cache tag, dict of the SX Functions and patterns): callable on symbols too."""
+    tag = "frame-" + ("_".join(p.replace(".", "") for p in fixed_points) or "none")
+    return tag, _cached(tag, lambda: _build_frame_functions(fixed_points))
 
 
 def _build_frame_functions(fixed_points):
@@ -295,7 +381,7 @@ def physics_hessian_function(fixed_points=(), which="both"):
     """
     import casadi as ca
 
-    values = frame_functions(tuple(fixed_points))[0]
+    values = _vm_functions(tuple(fixed_points))[1]["values"]     # SX-callable, never compiled
     nz = n_local(len(fixed_points))
     z = ca.SX.sym("z", nz)
     L = ca.SX.sym("lengths", len(names.BONES))

@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .. import names
+from ..blas_threads import single_blas_thread
 from ..formats import ActorResult, Camera, ContactForce, Result
 from ..formats.result import CONVERGED
 from ..skeleton import ACTUATED_DOF_NAMES, DOF_NAMES, forward_kinematics
@@ -147,7 +148,10 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     solutions = solve_segments(prob, log.sub(0.0, 0.9), physics=physics)
     t_solve = time.perf_counter() - t0 - t_build
     log.progress(0.92, "re-simulating")
-    report = resimulate(prob, solutions)
+    # one BLAS thread: on the shared two-core machine multithreaded OpenBLAS took
+    # 0.35-9.6 s here for a 100-frame clip, against 0.15-0.21 s on one thread
+    with single_blas_thread():
+        report = resimulate(prob, solutions)
     t_resim = time.perf_counter() - t0 - t_build - t_solve
     result = _assemble(prob, solutions, report, keyframe_result.actor(name),
                        {"build": t_build, "solve": t_solve, "resimulation": t_resim})

@@ -108,7 +108,8 @@ class Settings:
         body weight ``m g`` (1e-3: 0.7 N for 70 kg; the target is 0.5 %), and
         a tenth of it in metres for the contacts (0.1 mm).
     workers : int or None
-        Processes for the segments; None: one per core (at most the segments).
+        Processes for the segments; None: one per segment when there are at
+        most two per core, else one per core (``solve.default_workers``).
     continuity : {"velocity", "position"}
         ``velocity``: a second pass makes the velocity continuous at every
         keyframe (see ``solve.solve_segments``); ``position``: segments meet

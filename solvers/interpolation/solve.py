@@ -27,10 +27,21 @@ _CANCEL = None
 
 
 def default_workers(n_segments, settings):
-    """Processes to use: ``settings.workers`` or one per core, at most one per segment."""
+    """Processes to use: ``settings.workers``; else one per segment when there are at
+    most two per core, otherwise one per core.
+
+    A few more processes than cores balance the queues: three segments on two
+    cores end after about 1.5 segment-times when the three share the cores,
+    against 2 when two processes take them in turn (the total work is the same).
+    With many segments per core the longest-first queue is balanced anyway, and
+    one process per core keeps the memory bounded.
+    """
     if settings.workers is not None:
         return max(1, min(int(settings.workers), n_segments))
-    return max(1, min(os.cpu_count() or 1, n_segments))
+    cores = os.cpu_count() or 1
+    if cores > 1 and n_segments <= 2 * cores:
+        return max(1, n_segments)
+    return max(1, min(cores, n_segments))
 
 
 def _init_worker(event):
@@ -48,12 +59,15 @@ def _work(prob, index, physics, q_init, x_init=None, ends=(None, None)):
 
 
 def _warm_functions(prob):
-    """Build the frame Functions the segments need before the pool forks."""
+    """Build the frame Functions the segments need before the pool forks.
+
+    Not the contact-curvature Hessian: it is off by default (``Oracle``) and took
+    0.4 s to build in every process; a solve that asks for it builds it itself.
+    """
     for i in range(prob.n_segments):
         seg = prob.segment(i)
         points = tuple(sorted({ph.point for ph in seg.fixed}))
         framemodel.frame_functions(points)
-    framemodel.contact_hessian_function()
 
 
 def solve_segments(prob, log, physics=True, q_init=None, workers=None):

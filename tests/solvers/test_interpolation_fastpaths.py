@@ -1,0 +1,85 @@
+"""The interpolation's speed paths give the same numbers as the plain ones.
+
+Compiled frame Functions (opt-in, ``VIDEOMOCAP_COMPILE``) against casadi's
+virtual machine, the per-process B-spline cache, the default worker count.
+Nothing here is timed (speed figures: ``benchmarks/interpolation.py``).
+"""
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from solvers.interpolation import bspline, framemodel
+from solvers.interpolation import problem as pr
+from solvers.interpolation.solve import default_workers
+
+
+def _frame_inputs(fn, n, seed=0):
+    rng = np.random.default_rng(seed)
+    from solvers.interpolation import dynamics_link
+    from solvers.skeleton import default_bone_lengths
+    L = default_bone_lengths(1.7)
+    z = np.zeros((fn.size1_in(0), n))
+    z[:37] = rng.normal(size=(37, n)) * 0.3
+    z[37:74] = rng.normal(size=(37, n))
+    z[74:111] = rng.normal(size=(37, n)) * 3
+    z[111:] = rng.uniform(size=(fn.size1_in(0) - 111, n)) * 0.1
+    cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
+    return [z, L, dynamics_link.body_parameters(L, 65.0), [0.07, 0.02], 0.8, 65.0 * 9.81,
+            np.repeat(cam[:, None], n, axis=1)]
+
+
+@pytest.mark.skipif(shutil.which(os.environ.get("CC") or "cc") is None, reason="no C compiler")
+def test_compiled_frame_functions_equal_the_virtual_machine(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIDEOMOCAP_CACHE_DIR", str(tmp_path))
+    ff = framemodel.frame_functions(())
+    for name, fn in (("values", ff.values), ("jacobians", ff.jacobians)):
+        # -O0: the agreement does not depend on the optimisation, and it compiles in seconds
+        compiled = framemodel.compiled_function(fn, f"test-{name}", "-O0")
+        assert compiled.n_out() == fn.n_out()
+        args = _frame_inputs(fn, 3)
+        vm = fn.map(3, "serial")(*args)
+        cg = compiled.map(3, "serial")(*args)
+        for a, b in zip(vm, cg):
+            assert np.allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-9)
+        # second time from the cache folder, no compiler run
+        assert framemodel.compiled_function(fn, f"test-{name}", "-O0").n_out() == fn.n_out()
+    assert len(list(tmp_path.glob("test-*.so"))) == 2
+
+
+def test_compiling_without_a_compiler_says_so(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIDEOMOCAP_CACHE_DIR", str(tmp_path))
+    with pytest.raises(RuntimeError, match="VIDEOMOCAP_COMPILE: no C compiler"):
+        framemodel.compiled_function(framemodel.frame_functions(()).values, "x", "-O0",
+                                     compiler="no-such-compiler-here")
+
+
+def test_compile_flags_from_the_environment(monkeypatch):
+    for value, flags in (("", None), ("0", None), ("1", "-O1"), ("-O2", "-O2"), ("yes", "-O1")):
+        monkeypatch.setenv("VIDEOMOCAP_COMPILE", value)
+        assert framemodel.compile_flags() == flags
+    monkeypatch.delenv("VIDEOMOCAP_COMPILE")
+    assert framemodel.compile_flags() is None
+
+
+def test_bspline_bases_are_shared_and_read_only():
+    knots = bspline.knot_vector(20, 2.0)
+    a = bspline.basis_from_knots(knots, 20, 1 / 30)
+    b = bspline.basis_from_knots(knots.copy(), 20, 1 / 30)
+    assert all(x is y for x, y in zip(a, b))              # computed once per process
+    with pytest.raises(ValueError):
+        a[0][0, 0] = 2.0                                   # shared: nobody may write into them
+    other = bspline.basis_from_knots(knots, 20, 1 / 15)
+    assert np.allclose(other[1], 0.5 * a[1]) and np.allclose(other[2], 0.25 * a[2])
+
+
+def test_default_workers():
+    s = pr.Settings()
+    cores = os.cpu_count() or 1
+    assert default_workers(1, s) == 1
+    assert default_workers(2 * cores, s) == (2 * cores if cores > 1 else 1)
+    assert default_workers(2 * cores + 1, s) == cores
+    assert default_workers(5, pr.Settings(workers=2)) == 2
+    assert default_workers(1, pr.Settings(workers=4)) == 1
