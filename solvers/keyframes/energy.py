@@ -23,9 +23,11 @@ Residuals are grouped for the solver: per keyframe ``M`` rows with a fixed
 layout (36 image rows, 17 hint rows, 4 ground rows, one row per distance
 contact), which depend on that keyframe's points ``X[k]`` and on the shared
 parameters; rows linking two keyframes (stationary contacts); and rows of the
-shared parameters alone (priors).  :meth:`Energy.normal_equations` composes
+shared parameters alone (priors).  :meth:`Energy.normal_blocks` composes
 them with the pose parametrisation's Jacobian ``dX/dq`` and returns the
-Gauss–Newton system directly.
+Gauss–Newton system directly, in blocks (:class:`~.lm.BlockArrow`: per
+keyframe, neighbours coupled by the stationary contacts, shared parameters);
+:meth:`Energy.normal_equations` returns the same system dense.
 """
 
 from dataclasses import dataclass
@@ -133,6 +135,13 @@ class Energy:
         self.dist_pts = np.array([c.points for c in problem.distance], int).reshape(-1, 2)
         st = [(k1, k2, c.point) for c in problem.stationary for k1, k2 in zip(c.keys[:-1], c.keys[1:])]
         self.sta = np.array(st, int).reshape(-1, 3)
+        # The stationary rows couple keyframes k1 < k2; contact ranges cover
+        # consecutive keyframes, so the Gauss-Newton matrix is block-
+        # tridiagonal plus the shared rows (lm.BlockArrow).
+        k1, k2 = self.sta[:, 0], self.sta[:, 1]
+        self.block_tridiagonal = bool(np.all(k2 == k1 + 1))
+        self._sta_k1 = np.eye(K)[:, k1] if len(k1) else np.zeros((K, 0))     # (K, P) one-hot
+        self._sta_k2 = np.eye(K)[:, k2] if len(k2) else np.zeros((K, 0))
         self.rows_img = slice(0, 2 * N_POINTS)
         self.rows_hint = slice(self.rows_img.stop, self.rows_img.stop + N_BONES)
         self.rows_ground = slice(self.rows_hint.stop, self.rows_hint.stop + 4)
@@ -244,51 +253,64 @@ class Energy:
         k1, k2, p = self.sta.T
         return (X[k2, p] - X[k1, p]) / self.w.stationary
 
-    def prior_terms(self, shared):
-        """Residuals (n,) and Jacobian (n, n_shared) of the priors on the shared parameters."""
+    def prior_terms(self, shared, jac=True):
+        """Residuals (n,) and Jacobian (n, n_shared) of the priors on the shared parameters.
+
+        Rows: the group lengths' proportions, the two soles, the log scale, then
+        (when they apply) the stated height, the focal length, the camera's
+        tilt and roll.  ``jac=False`` returns ``(r, None)``.
+        """
         w, L = self.w, self.layout
-        rows, J = [], []
-
-        def row(value, entries):
-            j = np.zeros(L.n)
-            for i, v in entries:
-                j[i] += v
-            rows.append(value)
-            J.append(j)
-
         logs = shared[L.scale]
         scale = np.exp(logs)
         loglen = shared[L.lengths]
-        for g in range(N_GROUPS):
-            row((loglen[g] - logs - np.log(DEFAULT_GROUP_LENGTHS[g])) / w.length_prior,
-                [(L.lengths.start + g, 1.0 / w.length_prior), (L.scale, -1.0 / w.length_prior)])
         soles = shared[L.soles]
-        for i in range(2):
-            row((soles[i] - scale * SOLE_DEFAULT[i]) / w.sole,
-                [(L.soles.start + i, 1.0 / w.sole), (L.scale, -scale * SOLE_DEFAULT[i] / w.sole)])
-        row((logs - self.log_scale0) / self.scale_sigma, [(L.scale, 1.0 / self.scale_sigma)])
+        sd = scale * SOLE_DEFAULT
+        r = [(loglen - logs - np.log(DEFAULT_GROUP_LENGTHS)) / w.length_prior,
+             (soles - sd) / w.sole,
+             [(logs - self.log_scale0) / self.scale_sigma]]
         if self.p.height_m is not None:
             glen = np.exp(loglen)
-            h = np.sum(glen[HEIGHT_GROUPS]) + soles[0]
-            row((h - self.p.height_m) / w.height,
-                [(L.lengths.start + g, glen[g] / w.height) for g in HEIGHT_GROUPS]
-                + [(L.soles.start, 1.0 / w.height)])
+            r.append([(np.sum(glen[HEIGHT_GROUPS]) + soles[0] - self.p.height_m) / w.height])
         if self.cam.free_focal:
             i = L.cam.start + self.cam.focal_slot
-            row((shared[i] - np.log(self.focal0)) / w.focal_prior, [(i, 1.0 / w.focal_prior)])
+            r.append([(shared[i] - np.log(self.focal0)) / w.focal_prior])
         if self.cam.free_pose:
             it, ir, _ = (L.cam.start + s for s in self.cam.pose_slots)
             st, sr = np.deg2rad(w.tilt_prior_deg), np.deg2rad(w.roll_prior_deg)
-            row(shared[it] / st, [(it, 1.0 / st)])
-            row(shared[ir] / sr, [(ir, 1.0 / sr)])
-        return np.array(rows), np.array(J)
+            r.append([shared[it] / st, shared[ir] / sr])
+        r = np.concatenate(r)
+        if not jac:
+            return r, None
+        J = np.zeros((len(r), L.n))
+        g = np.arange(N_GROUPS)
+        J[g, L.lengths.start + g] = 1.0 / w.length_prior
+        J[g, L.scale] = -1.0 / w.length_prior
+        row = N_GROUPS
+        for i in range(2):
+            J[row + i, L.soles.start + i] = 1.0 / w.sole
+            J[row + i, L.scale] = -sd[i] / w.sole
+        row += 2
+        J[row, L.scale] = 1.0 / self.scale_sigma
+        row += 1
+        if self.p.height_m is not None:
+            J[row, L.lengths.start + np.array(HEIGHT_GROUPS)] = glen[HEIGHT_GROUPS] / w.height
+            J[row, L.soles.start] += 1.0 / w.height
+            row += 1
+        if self.cam.free_focal:
+            J[row, L.cam.start + self.cam.focal_slot] = 1.0 / w.focal_prior
+            row += 1
+        if self.cam.free_pose:
+            J[row, it] = 1.0 / st
+            J[row + 1, ir] = 1.0 / sr
+        return r, J
 
     # -- Gauss–Newton system -------------------------------------------------
     def cost(self, X, shared):
         """``0.5 |r|^2`` of all terms."""
         r, _, _ = self.frame_terms(X, shared, jac=False)
         rc = self.cross_terms(X)
-        rp, _ = self.prior_terms(shared)
+        rp, _ = self.prior_terms(shared, jac=False)
         return 0.5 * (float(np.sum(r * r)) + float(np.sum(rc * rc)) + float(rp @ rp))
 
     def normal_equations(self, X, dXdq, dXds, shared):
@@ -311,58 +333,66 @@ class Energy:
         g : ndarray (K * nq + n_shared,)
         A : ndarray (same, same)
         """
+        cost, g, A = self.normal_blocks(X, dXdq, dXds, shared)
+        return cost, g, A if isinstance(A, np.ndarray) else A.dense()
+
+    def normal_blocks(self, X, dXdq, dXds, shared):
+        """:meth:`normal_equations` with the matrix as an :class:`~.lm.BlockArrow`.
+
+        A dense matrix is returned instead when a stationary contact couples
+        keyframes that are not neighbours (not block-tridiagonal).
+        """
+        from .lm import BlockArrow
         K, ns = self.K, self.layout.n
         nq = dXdq.shape[-1]
         r, JX, JS = self.frame_terms(X, shared, jac=True)
         # batched matrix products (BLAS), far faster than einsum here
         Jq = JX @ dXdq
         Js = JS if dXds is None else JS + JX @ dXds
-        n = K * nq + ns
-        A = np.zeros((n, n))
-        g = np.zeros(n)
         JqT = Jq.transpose(0, 2, 1)
-        Aqq = JqT @ Jq
-        Aqs = JqT @ Js
-        for k in range(K):
-            sl = slice(k * nq, (k + 1) * nq)
-            A[sl, sl] = Aqq[k]
-            A[sl, K * nq:] = Aqs[k]
+        D = JqT @ Jq
+        C = JqT @ Js
         Js2 = Js.reshape(-1, ns)
-        A[K * nq:, K * nq:] = Js2.T @ Js2
-        g[:K * nq] = (JqT @ r[:, :, None]).ravel()
-        g[K * nq:] = Js2.T @ r.ravel()
+        S = Js2.T @ Js2
+        gq = (JqT @ r[:, :, None])[..., 0]
+        gs = Js2.T @ r.ravel()
         cost = 0.5 * float(np.sum(r * r))
+        E = None
+        cross = None
         if len(self.sta):
-            rc = self.cross_terms(X)
+            rc = self.cross_terms(X)                                              # (P, 3)
             cost += 0.5 * float(np.sum(rc * rc))
             sig = self.w.stationary
-            for (k1, k2, p), res in zip(self.sta, rc):
-                rows = slice(3 * p, 3 * p + 3)
-                J1 = -dXdq[k1, rows] / sig
-                J2 = dXdq[k2, rows] / sig
-                blocks = [(k1, J1), (k2, J2)]
-                Jsh = None
-                if dXds is not None:
-                    Jsh = (dXds[k2, rows] - dXds[k1, rows]) / sig
-                for ka, Ja in blocks:
-                    sa = slice(ka * nq, (ka + 1) * nq)
-                    g[sa] += Ja.T @ res
-                    for kb, Jb in blocks:
-                        sb = slice(kb * nq, (kb + 1) * nq)
-                        A[sa, sb] += Ja.T @ Jb
-                    if Jsh is not None:
-                        c = Ja.T @ Jsh
-                        A[sa, K * nq:] += c
-                        A[K * nq:, sa] += c.T
-                if Jsh is not None:
-                    A[K * nq:, K * nq:] += Jsh.T @ Jsh
-                    g[K * nq:] += Jsh.T @ res
+            k1, k2, p = self.sta.T
+            rows = 3 * p[:, None] + np.arange(3)                                   # (P, 3)
+            J1 = -dXdq[k1[:, None], rows] / sig                                   # (P, 3, nq)
+            J2 = dXdq[k2[:, None], rows] / sig
+            J1T, J2T = J1.transpose(0, 2, 1), J2.transpose(0, 2, 1)
+            H1, H2 = self._sta_k1, self._sta_k2
+            P = len(k1)
+            D += (H1 @ (J1T @ J1).reshape(P, -1) + H2 @ (J2T @ J2).reshape(P, -1)).reshape(K, nq, nq)
+            gq += H1 @ (J1T @ rc[:, :, None])[..., 0] + H2 @ (J2T @ rc[:, :, None])[..., 0]
+            cross = J2T @ J1                                                       # A[k2, k1] blocks
+            if dXds is not None:
+                Jsh = (dXds[k2[:, None], rows] - dXds[k1[:, None], rows]) / sig   # (P, 3, ns)
+                C += (H1 @ (J1T @ Jsh).reshape(P, -1) + H2 @ (J2T @ Jsh).reshape(P, -1)).reshape(K, nq, ns)
+                Jsh2 = Jsh.reshape(-1, ns)
+                S += Jsh2.T @ Jsh2
+                gs += Jsh2.T @ rc.ravel()
+            if self.block_tridiagonal and K > 1:
+                E = (H1[:-1] @ cross.reshape(P, -1)).reshape(K - 1, nq, nq)
+                cross = None
         rp, Jp = self.prior_terms(shared)
         cost += 0.5 * float(rp @ rp)
-        A[K * nq:, K * nq:] += Jp.T @ Jp
-        g[K * nq:] += Jp.T @ rp
-        # symmetric: the q-shared blocks were written above the diagonal only
-        A[K * nq:, :K * nq] = A[:K * nq, K * nq:].T
+        S += Jp.T @ Jp
+        gs += Jp.T @ rp
+        g = np.concatenate([gq.ravel(), gs])
+        A = BlockArrow(D, E, C, S)
+        if cross is not None:
+            A = A.dense()
+            for (k1_, k2_, _), c in zip(self.sta, cross):
+                A[k2_ * nq:(k2_ + 1) * nq, k1_ * nq:(k1_ + 1) * nq] += c
+                A[k1_ * nq:(k1_ + 1) * nq, k2_ * nq:(k2_ + 1) * nq] += c.T
         return cost, g, A
 
     # -- reporting ---------------------------------------------------------

@@ -23,7 +23,7 @@ import numpy as np
 from .. import names
 from ..skeleton import DOF_LOWER, DOF_NAMES, DOF_UPPER, N_DOFS, casadi_fk_function
 from ..skeleton.ik import inverse_kinematics
-from .lm import least_squares
+from .lm import BlockArrow, least_squares
 from .problem import BONE_GROUP, N_GROUPS
 
 __all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "initial_q", "pose_prior", "POSE_PRIOR_DEG"]
@@ -100,10 +100,20 @@ def fk_with_jacobian(q, lengths):
         ``d X[k].ravel() / d [q[k], lengths]``.
     """
     K = q.shape[0]
-    P, J = _mapped(K)[0](q.T, np.repeat(np.asarray(lengths, float)[:, None], K, 1))
-    X = P.full().T.reshape(K, N_POINTS, 3)
-    J = J.full().reshape(3 * N_POINTS, K, N_DOFS + N_BONES).transpose(1, 0, 2)
-    return X, J
+    # Evaluated into numpy buffers: converting the casadi result (DM.full)
+    # cost twice the evaluation itself.  casadi's storage is column-major, so
+    # a C-ordered (K, n) array is the (n, K) matrix the mapped function takes.
+    buf, run = _mapped(K)[0].buffer()
+    q_in = np.ascontiguousarray(q, float)
+    L_in = np.ascontiguousarray(np.broadcast_to(np.asarray(lengths, float), (K, N_BONES)))
+    X = np.empty((K, N_POINTS, 3))
+    J = np.empty((K, N_DOFS + N_BONES, 3 * N_POINTS))
+    buf.set_arg(0, memoryview(q_in))
+    buf.set_arg(1, memoryview(L_in))
+    buf.set_res(0, memoryview(X.reshape(-1)))
+    buf.set_res(1, memoryview(J.reshape(-1)))
+    run()
+    return X, J.transpose(0, 2, 1)
 
 
 def fk_points(q, lengths):
@@ -119,7 +129,7 @@ def initial_q(X):
 
 
 def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upper=None,
-                 ftol=1e-9, atol=1e-8, limits=True, pose_prior=None):
+                 ftol=1e-9, atol=1e-8, limits=True, pose_prior=None, backtrack=False):
     """Minimise the energy over generalised coordinates and shared parameters.
 
     Parameters
@@ -135,6 +145,9 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
     pose_prior : dict of str to float, optional
         Standard deviation (degrees) of the pull of each named dof to the rest
         pose (see :func:`pose_prior`); default none.
+    backtrack : bool
+        Halve a rejected step once before raising the damping
+        (:func:`~.lm.least_squares`).
 
     Returns
     -------
@@ -174,19 +187,28 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
         JL = JX[:, :, N_DOFS:] * L
         for g in range(N_GROUPS):
             dXds[:, :, lsl.start + g] = JL[:, :, BONE_GROUP == g].sum(axis=-1)
-        cost, g_, A = energy.normal_equations(X, JX[:, :, :N_DOFS], dXds, s)
-        idx = np.arange(nq)
-        A[idx, idx] += w_anchor + w_pose
+        cost, g_, A = energy.normal_blocks(X, JX[:, :, :N_DOFS], dXds, s)
         g_[:nq] += w_anchor * dq + w_pose * qf
         iL = np.arange(K) * N_DOFS + _PROT_L
         iR = np.arange(K) * N_DOFS + _PROT_R
         wp = 1.0 / SIGMA_PROTRACT
         g_[iL] += dp * wp
         g_[iR] -= dp * wp
-        A[iL, iL] += wp * wp
-        A[iR, iR] += wp * wp
-        A[iL, iR] -= wp * wp
-        A[iR, iL] -= wp * wp
+        if isinstance(A, BlockArrow):
+            D = A.D
+            ii = np.arange(N_DOFS)
+            D[:, ii, ii] += (w_anchor + w_pose).reshape(K, N_DOFS)
+            D[:, _PROT_L, _PROT_L] += wp * wp
+            D[:, _PROT_R, _PROT_R] += wp * wp
+            D[:, _PROT_L, _PROT_R] -= wp * wp
+            D[:, _PROT_R, _PROT_L] -= wp * wp
+        else:
+            idx = np.arange(nq)
+            A[idx, idx] += w_anchor + w_pose
+            A[iL, iL] += wp * wp
+            A[iR, iR] += wp * wp
+            A[iL, iR] -= wp * wp
+            A[iR, iL] -= wp * wp
         return cost + anchor, g_, A
 
     qlo = DOF_LOWER if limits else np.full(N_DOFS, -np.inf)
@@ -194,7 +216,7 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
     lo = np.concatenate([np.tile(qlo, K), np.full(ns, -np.inf) if shared_lower is None else shared_lower])
     up = np.concatenate([np.tile(qup, K), np.full(ns, np.inf) if shared_upper is None else shared_upper])
     x0 = np.concatenate([q_anchor.ravel(), shared0])
-    res = least_squares(fun, x0, lo, up, max_iter=max_iter, ftol=ftol, atol=atol)
+    res = least_squares(fun, x0, lo, up, max_iter=max_iter, ftol=ftol, atol=atol, backtrack=backtrack)
     q = res.x[:nq].reshape(K, N_DOFS)
     s = res.x[nq:]
     X = fk_points(q, np.exp(s[lsl])[BONE_GROUP])

@@ -31,7 +31,7 @@ from scipy.optimize import minimize
 from scipy.special import log_ndtr
 
 from .. import names
-from .density import log_density_and_slopes
+from .density import log_density
 from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, SOLE_DEFAULT
 from .problem import BONE_GROUP, HINT_PARALLEL, N_GROUPS
 
@@ -79,6 +79,22 @@ class SignFreeResult:
     abs_dz: np.ndarray
     nll: float
     iterations: int
+
+
+def _log_density_and_slopes(x, s, h=1e-5):
+    """``density.log_density_and_slopes`` in one call of the (elementwise) density.
+
+    The five evaluations (value, two steps in ``x``, two in ``log s``) are
+    stacked: the same numbers, a fifth of the calls (the likelihood is
+    evaluated some fifty times per L-BFGS run on a few hundred bones).
+    """
+    x = np.asarray(x, float)
+    s = np.broadcast_to(np.asarray(s, float), x.shape)
+    hx = h * np.maximum(s, 1e-3)
+    se, sm = s * np.exp(h), s * np.exp(-h)
+    f = log_density(np.concatenate([x, x + hx, x - hx, x, x]), np.concatenate([s, s, s, se, sm]))
+    f0, fp, fm, fsp, fsm = np.split(f, 5)
+    return f0, (fp - fm) / (2 * hx), (fsp - fsm) / (2 * h)
 
 
 def normalized_rays(problem, focal):
@@ -174,7 +190,7 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
         Lb = np.exp(logL[grp]) * mult
         rho = Zb * du / Lb
         s = sig_n * Zb / Lb
-        ld, dx, dls = log_density_and_slopes(rho, s)
+        ld, dx, dls = _log_density_and_slopes(rho, s)
         # unhinted or signed bones: -log density of the observed length
         val = -ld - np.log(Zb / Lb)
         dZ = -(dx * rho + dls) - 1.0          # d / d log Z
@@ -208,8 +224,8 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
             val[par], dZ[par], dL[par] = val_p, dZ_p, dL_p
         total = float(np.sum(val))
         g = np.zeros_like(x)
-        np.add.at(g, iZ[kk], dZ)
-        np.add.at(g, iL[grp], dL)
+        g[iZ] += np.bincount(kk, dZ, minlength=K)
+        g[iL] += np.bincount(grp, dL, minlength=N_GROUPS)
         # priors: proportions, scale, height
         rp = (logL - logs - np.log(DEFAULT_GROUP_LENGTHS)) / sig_prop
         total += 0.5 * float(rp @ rp)

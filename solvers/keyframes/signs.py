@@ -63,6 +63,22 @@ _DEFAULT_DIR = {b: (-_DOWN if b in ("back", "neck", "head") else
                     np.array([0.0, 0.0, -1.0]) if b.startswith("metatarsal") else _DOWN)
                 for b in names.BONES}
 
+
+def _levels():
+    """Bones of ``_ORDER`` grouped by depth in the tree: (bones, parents, children, default dirs)."""
+    depth = {_P["pelvis"]: 0, _P["hip.L"]: 0, _P["hip.R"]: 0}
+    groups = {}
+    for bone in _ORDER:
+        pa, ch = (_P[n] for n in names.BONE_ENDS[bone])
+        depth[ch] = depth[pa] + 1
+        groups.setdefault(depth[ch], []).append(bone)
+    return [(np.array([_B[b] for b in bs]), np.array([_P[names.BONE_ENDS[b][0]] for b in bs]),
+             np.array([_P[names.BONE_ENDS[b][1]] for b in bs]), np.array([_DEFAULT_DIR[b] for b in bs]))
+            for _, bs in sorted(groups.items())]
+
+
+_LEVELS = _levels()
+
 SIGMA_LIMIT = 0.15      # rad of joint-limit violation worth one unit of score
 SIGMA_GROUND = 0.05     # m of sole height error worth one unit
 SIGMA_EXCESS = 0.02     # m of a bone seen longer than its length worth one unit
@@ -99,15 +115,16 @@ def _pick(Zm, Zp, Zpar, code, choice, par):
     Returns the chosen depth and whether both roots were allowed.
     """
     dm, dp = Zm - Zpar, Zp - Zpar
-    ok_m = np.where(code == HINT_CHILD_FARTHER, dm > 0, np.where(code == HINT_CHILD_NEARER, dm < 0,
-                    np.where(code == HINT_PARALLEL, np.abs(dm) <= par, True)))
-    ok_p = np.where(code == HINT_CHILD_FARTHER, dp > 0, np.where(code == HINT_CHILD_NEARER, dp < 0,
-                    np.where(code == HINT_PARALLEL, np.abs(dp) <= par, True)))
+    far = code == HINT_CHILD_FARTHER
+    near = code == HINT_CHILD_NEARER
+    par_ = code == HINT_PARALLEL
+    unhinted = ~(far | near | par_)
+    ok_m = (far & (dm > 0)) | (near & (dm < 0)) | (par_ & (np.abs(dm) <= par)) | unhinted
+    ok_p = (far & (dp > 0)) | (near & (dp < 0)) | (par_ & (np.abs(dp) <= par)) | unhinted
     both = ok_m & ok_p
     # neither allowed (noise): the root nearer to satisfying the hint
-    near_ok = np.where(code == HINT_CHILD_FARTHER, dp > dm, np.where(code == HINT_CHILD_NEARER, dm < dp,
-                       np.abs(dp) < np.abs(dm)))
-    take_p = np.where(both, choice > 0, np.where(ok_p, True, np.where(ok_m, False, near_ok)))
+    near_ok = np.where(far | near, dp > dm, np.abs(dp) < np.abs(dm))
+    take_p = np.where(both, choice > 0, ok_p | (~ok_m & near_ok))
     return np.where(take_p, Zp, Zm), both
 
 
@@ -185,17 +202,17 @@ def build_points(rays, observed, root_depth, lengths, codes, choice, parallel_m=
     X[:, P] = centre
     X[:, HL] = centre + half
     X[:, HR] = centre - half
-    for bone in _ORDER:
-        i = _B[bone]
-        pa, ch = (_P[n] for n in names.BONE_ENDS[bone])
+    # the bones of one level of the tree at once (their parents are placed)
+    for i, pa, ch, dflt_dir in _LEVELS:
         Xp = X[:, pa]
         r = rays[:, ch]
-        rr = np.einsum("bi,bi->b", r, r)
-        rx = np.einsum("bi,bi->b", r, Xp)
-        disc = rx ** 2 - rr * (np.einsum("bi,bi->b", Xp, Xp) - L[:, i] ** 2)
+        Li = L[:, i]
+        rr = np.einsum("bni,bni->bn", r, r)
+        rx = np.einsum("bni,bni->bn", r, Xp)
+        disc = rx ** 2 - rr * (np.einsum("bni,bni->bn", Xp, Xp) - Li ** 2)
         sq = np.sqrt(np.maximum(disc, 0.0))
-        Zc, fr = _pick((rx - sq) / rr, (rx + sq) / rr, Xp[:, 2], codes[:, i], choice[:, i],
-                       parallel_m)
+        ci = codes[:, i]
+        Zc, fr = _pick((rx - sq) / rr, (rx + sq) / rr, Xp[..., 2], ci, choice[:, i], parallel_m)
         # No root on the hinted side: the bone is seen longer than its length
         # (lengths still a little short, both roots merge at dZ ~ 0), or,
         # off the optical axis, both roots fall on one side of the parent.
@@ -203,17 +220,19 @@ def build_points(rays, observed, root_depth, lengths, codes, choice, parallel_m=
         # deep: step 2's stiff hinges would hold a start on the wrong side at
         # dZ = 0 (measured on the recorded motions: tibias hinted
         # "parent_closer" with dZ = 6-15 cm started so; docs/design/keyframes.md).
-        sgn = np.where(codes[:, i] == HINT_CHILD_FARTHER, 1.0,
-                       np.where(codes[:, i] == HINT_CHILD_NEARER, -1.0, 0.0))
-        lean = np.maximum(EXCESS_LEAN * L[:, i], 2.0 * parallel_m)
-        wrong = (sgn != 0) & (sgn * (Zc - Xp[:, 2]) < parallel_m) & honour_hints
-        Zc = np.where(wrong, Xp[:, 2] + sgn * lean, Zc)
-        on_ray = Zc[:, None] * r
-        dflt = Xp + L[:, i, None] * _DEFAULT_DIR[bone]
-        X[:, ch] = np.where(observed[:, ch, None], on_ray, dflt)
-        free[:, i] = fr & observed[:, ch]
-        excess[:, i] = np.where(observed[:, ch] & (disc < 0),
-                                np.linalg.norm(on_ray - Xp, axis=-1) - L[:, i], 0.0)
+        if honour_hints:
+            sgn = np.where(ci == HINT_CHILD_FARTHER, 1.0, np.where(ci == HINT_CHILD_NEARER, -1.0, 0.0))
+            lean = np.maximum(EXCESS_LEAN * Li, 2.0 * parallel_m)
+            wrong = (sgn != 0) & (sgn * (Zc - Xp[..., 2]) < parallel_m)
+            Zc = np.where(wrong, Xp[..., 2] + sgn * lean, Zc)
+        on_ray = Zc[..., None] * r
+        obs = observed[:, ch]
+        X[:, ch] = np.where(obs[..., None], on_ray, Xp + Li[..., None] * dflt_dir)
+        free[:, i] = fr & obs
+        bad = obs & (disc < 0)
+        if bad.any():
+            d = on_ray - Xp
+            excess[:, i] = np.where(bad, np.sqrt(np.einsum("bni,bni->bn", d, d)) - Li, 0.0)
     return X, np.maximum(excess, 0.0), free
 
 

@@ -33,7 +33,8 @@ FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than th
 FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
 SCALE_WARN_REL = 0.05
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
-FIT_ITERATIONS = 40        # Levenberg-Marquardt steps of step 2
+FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
+FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 
 
 @dataclass
@@ -285,7 +286,8 @@ def _solve(problem, weights, log):
     energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f0)
     q0 = initial_q(Xw)
     q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
-                                  pose_prior=pose_prior(problem.annotation_sigma_px))
+                                  pose_prior=pose_prior(problem.annotation_sigma_px),
+                                  backtrack=FIT_BACKTRACK)
     iterations = res.iterations
     t0 = tick("refine", t0)
 
