@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from ..solvers import formats, names
-from . import camera_io
+from . import camera_io, marker_weights
 from . import conversions as conv
 
 CAPTURE_FORMAT = formats.CAPTURE_FORMAT
@@ -115,7 +115,7 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
         raise CaptureError(f"{where}: keyframe {outside[0]} is outside the frames "
                            f"{frame_start}..{frame_end} the camera covers")
     observations = _export_observations(clip, obj, set(keyframes), lens,
-                                        frame_start, frame_end)
+                                        frame_start, frame_end, actor.name)
     bone_directions = {}
     for key in actor.keyframes:
         hints = {h.bone: h.direction for h in key.bone_directions}
@@ -148,24 +148,31 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
     }
 
 
-def _export_observations(clip, obj, keyframes, lens, frame_start, frame_end):
+def _export_observations(clip, obj, keyframes, lens, frame_start, frame_end, actor_name):
     width, height = camera_io.clip_size(clip)
-    rows = []  # (frame, point index, co x, co y, keyed)
+    rows = []  # (frame, point index, co x, co y, keyed, weight)
     for track in obj.tracks:
         index = names.POINT_INDEX.get(track.name)
         if index is None:
             continue
+        weights = marker_weights.weights_of(clip, actor_name, track.name)
         ox, oy = track.offset
         for m in track.markers:
             if not m.mute and frame_start <= m.frame <= frame_end:
-                rows.append((m.frame, index, m.co[0] + ox, m.co[1] + oy, m.is_keyed))
+                w = 1.0 if m.is_keyed else weights.get(m.frame, 1.0)
+                rows.append((m.frame, index, m.co[0] + ox, m.co[1] + oy, m.is_keyed, w))
     rows.sort(key=lambda r: (r[0], r[1]))
     if not rows:
         return []
     uv = conv.markers_to_capture_uv([(r[2], r[3]) for r in rows], width, height, lens)
-    return [{"point": names.POINTS[r[1]], "frame": r[0], "uv": [float(a), float(b)],
+    out = []
+    for r, (a, b) in zip(rows, uv):
+        o = {"point": names.POINTS[r[1]], "frame": r[0], "uv": [float(a), float(b)],
              "source": ("key" if r[0] in keyframes else "drag") if r[4] else "track"}
-            for r, (a, b) in zip(rows, uv)]
+        if r[5] != 1.0:
+            o["weight"] = r[5]
+        out.append(o)
+    return out
 
 
 def write_capture(doc, path):
@@ -229,9 +236,9 @@ def _plan_import(clip, doc, log):
                                "or used twice: tracking object names must be unique")
         seen.add(name)
         obs = actor.get("observations") or []
-        if any(o.get("weight", 1.0) != 1.0 for o in obs):
-            log.append(("WARNING", f"actors[{i}].observations: weights are not kept in "
-                        "Blender tracks"))
+        if any(o.get("weight", 1.0) != 1.0 for o in obs if o.get("source", "key") != "track"):
+            log.append(("WARNING", f"actors[{i}].observations: weights of placed (key, drag) "
+                        "points are not kept in Blender: they weigh 1"))
         try:
             co = conv.capture_uv_to_markers([o["uv"] for o in obs], width, height, lens)
         except ValueError as err:
@@ -242,7 +249,8 @@ def _plan_import(clip, doc, log):
             if o["frame"] in frames:
                 raise CaptureError(f"actors[{i}].observations[{j}]: {o['point']} is observed "
                                    f"twice at frame {o['frame']}")
-            frames[o["frame"]] = (tuple(map(float, c)), o.get("source", "key") != "track")
+            frames[o["frame"]] = (tuple(map(float, c)), o.get("source", "key") != "track",
+                                  float(o.get("weight", 1.0)))
         plan.append(markers)
     return plan
 
@@ -256,14 +264,17 @@ def _import_actor(clip, actor, markers):
         if not frames:
             for m in (track.markers if track else ()):
                 m.mute = True
+            marker_weights.replace_weights(clip, actor["name"], point, {})
             continue
         if track is None:
             track = obj.tracks.new(name=point, frame=min(frames))
         ox, oy = track.offset
-        for frame, ((x, y), keyed) in sorted(frames.items()):
+        for frame, ((x, y), keyed, _) in sorted(frames.items()):
             m = track.markers.insert_frame(frame, co=(x - ox, y - oy))
             m.mute = False
             m.is_keyed = keyed
+        marker_weights.replace_weights(clip, actor["name"], point,
+                                       {f: w for f, (_, keyed, w) in frames.items() if not keyed})
         for frame in [m.frame for m in track.markers if m.frame not in frames]:
             track.markers.delete_frame(frame)
     _write_actor_properties(clip, actor)

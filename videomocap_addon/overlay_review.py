@@ -148,7 +148,7 @@ def clip_observations(clip, actor_name):
     # only the observations: the whole capture export may refuse a clip (camera
     # settings, keyframes) whose markers still score a result
     return capture_io._export_observations(clip, obj, keyframes, lens, 1,
-                                           int(clip.frame_duration))
+                                           int(clip.frame_duration), actor_name)
 
 
 def pending_reviews(clip):

@@ -39,7 +39,7 @@ import bpy
 import numpy as np
 
 from ..solvers import formats, names
-from . import annotation, capture_io, jobs, keyframes, refine, result_import, result_pose
+from . import annotation, capture_io, jobs, keyframes, marker_weights, refine, result_import, result_pose
 from . import conversions as conv
 from .armature_io import actor_of
 
@@ -567,9 +567,10 @@ def merge_tracked(clip, tracked, track_points):
                 if o.get("source") == "track" and o["point"] in points]
         co = conv.capture_uv_to_markers([o["uv"] for o in rows], width, height, lens) \
             if rows else np.zeros((0, 2))
-        by_point = {}
+        by_point, weights = {}, {}
         for o, c in zip(rows, co):
             by_point.setdefault(o["point"], {})[int(o["frame"])] = c
+            weights.setdefault(o["point"], {})[int(o["frame"])] = float(o.get("weight", 1.0))
         n = 0
         for point in names.POINTS:
             if point not in points:
@@ -585,6 +586,9 @@ def merge_tracked(clip, tracked, track_points):
                      if not m.is_keyed and first <= m.frame <= last and m.frame not in new]
             for frame in stale:
                 track.markers.delete_frame(frame)
+            # the tracker's confidence of each written marker (Interpolate reads it back)
+            marker_weights.replace_weights(clip, actor["name"], point, weights.get(point, {}),
+                                           frames=range(first, last + 1))
             ox, oy = track.offset
             for frame, (x, y) in sorted(new.items()):
                 old = track.markers.find_frame(frame, exact=True)

@@ -41,8 +41,10 @@ def _actor(rng, name, points, keyframes, mass, height):
                 continue  # occluded
             source = "key" if frame in keyframes else ("drag" if rng.random() < 0.1 else "track")
             uv = rng.uniform((10, 10), (W - 10, H - 10))
-            observations.append({"point": point, "frame": frame, "uv": uv.tolist(),
-                                 "source": source})
+            o = {"point": point, "frame": frame, "uv": uv.tolist(), "source": source}
+            if source == "track" and rng.random() < 0.5:
+                o["weight"] = round(float(rng.uniform(0.2, 0.9)), 3)  # the tracker's confidence
+            observations.append(o)
     return {
         "name": name, "mass_kg": mass, "height_m": height, "keyframes": keyframes,
         "observations": observations,
@@ -179,6 +181,7 @@ def test_second_import_replaces_tracks_and_mutes_unobserved(clip):
     for o in actor["observations"]:
         if o["frame"] == 20:
             o["source"] = "key"  # keyed markers on a keyframe are its annotation
+            o.pop("weight", None)  # placed points weigh 1 in Blender
     actor["bone_directions"] = {"1": actor["bone_directions"]["1"]}
     fewer = capture_io.validate(fewer)
     capture_io.import_capture(scene, clip, copy.deepcopy(fewer))

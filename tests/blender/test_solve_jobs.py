@@ -301,7 +301,8 @@ def test_merge_tracked_replaces_only_non_keyed_markers(clip):
     tracked = copy.deepcopy(doc)
     rows = tracked["actors"][0]["observations"]
     # the tracker moved every "track" observation of the left knee by 3 px and lost it at 20..22
-    moved = [dict(o, uv=[o["uv"][0] + 3.0, o["uv"][1]]) for o in rows
+    moved = [dict(o, uv=[o["uv"][0] + 3.0, o["uv"][1]], weight=0.25 + 0.01 * (o["frame"] % 50))
+             for o in rows
              if o["point"] == "knee.L" and o["source"] == "track" and not 20 <= o["frame"] <= 22]
     lost = [o["frame"] for o in rows if o["point"] == "knee.L" and o["source"] == "track"
             and 20 <= o["frame"] <= 22]
@@ -326,6 +327,14 @@ def test_merge_tracked_replaces_only_non_keyed_markers(clip):
         got = _observation(again, "knee.L", o["frame"])
         assert got["source"] == "track"
         np.testing.assert_allclose(got["uv"], o["uv"], atol=1e-3)
+    # the tracker's confidence comes back with every tracked marker, not with the keyed one
+    for o in moved:
+        assert _observation(again, "knee.L", o["frame"])["weight"] == pytest.approx(o["weight"])
+    assert "weight" not in _observation(again, "knee.L", key_frame)
+    # a marker the user moves is keyed: it weighs 1 again
+    f = moved[0]["frame"]
+    knee.markers.find_frame(f, exact=True).is_keyed = True
+    assert "weight" not in _observation(_export(scene, clip), "knee.L", f)
 
 
 # ---------------------------------------------------------------- refinement
