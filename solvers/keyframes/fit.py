@@ -49,7 +49,14 @@ SIGMA_BACK_FLEX = 0.01
 # well as the true pose.  Standard deviation in degrees at 1 px of annotation
 # noise; the image term is in pixels, so at sigma px the prior's width is this
 # divided by sigma (:func:`pose_prior`), and exact annotations get none.
-POSE_PRIOR_DEG = {name: 16.0 for name in (
+# 12 degrees (6 at the default 2 px): tighter than the 16 first chosen, better
+# at 2 px and 8 keyframes on every recorded and procedural motion of the
+# benchmark and everywhere with an unknown camera (with a known camera the
+# DeepMimic jump loses at 6 keyframes and at 1 px); 8 (4 at 2 px) contradicts
+# the recordings (a -8 degree head nod, a 10 degree toe-out) and was worse on
+# the CMU jumps.  Poses far from rest on these dofs (30 degrees of neck twist)
+# come back worse (docs/design/keyframes.md, "Second pass on issue 3").
+POSE_PRIOR_DEG = {name: 12.0 for name in (
     "head.nod", "neck.flex", "neck.bend", "neck.twist", "back.twist", "back.bend",
     "femur.L.twist", "femur.R.twist", "metatarsal.L.toe_out", "metatarsal.R.toe_out")}
 
