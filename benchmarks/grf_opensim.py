@@ -5,6 +5,7 @@ or ``$VIDEOMOCAP_EVALDATA``)::
 
     .venv/bin/python benchmarks/grf_opensim.py [--trial walk|run|all] [--quick]
         [--fps 60] [--camera known|unknown] [--seed 0] [--out DIR]
+        [--key-poses hard|soft] [--force-rate W]
 
 For each trial (Gait2354 walking, Rajagopal running; ``solvers.scenes.opensim``):
 
@@ -33,6 +34,7 @@ dynamics), run 0.83-1.55 s (two steps).
 """
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -199,7 +201,7 @@ def oracle_rows(motion):
             "fit_mm": model.meta["model_fit_mm"]}
 
 
-def pipeline_row(motion, camera_mode, seed, out_dir=None):
+def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None):
     """Keyframes + physics interpolation, or the reason there is no number.
 
     When only the keyframe stage exists it is still run (its key poses'
@@ -227,6 +229,9 @@ def pipeline_row(motion, camera_mode, seed, out_dir=None):
                               f"{len(a.frames)} key poses {joint_error_cm(a, motion, R, t):.1f} cm 3D error, "
                               f"{timings['keyframes']:.1f} s"}
         fn = stages.get_stage(name)
+        if name == "interpolation" and settings:
+            from solvers.interpolation.problem import Settings
+            fn = functools.partial(fn, settings=Settings(**settings))
         t0 = time.perf_counter()
         try:
             result = fn(capture, log) if result is None else fn(capture, result, log)
@@ -330,6 +335,10 @@ def main(argv=None):
                    help="static camera with known pose and focal length, or neither (paper §4.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write each capture and result here")
+    p.add_argument("--key-poses", choices=("soft", "hard"), default=None,
+                   help="the interpolation's Settings.key_poses (default: the Settings default, hard)")
+    p.add_argument("--force-rate", type=float, default=None,
+                   help="the interpolation's Settings.force_rate_weight (default: the Settings default, 0)")
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
         print(f"error: {EVALDATA}/opensim not found; set VIDEOMOCAP_EVALDATA to the evaldata folder",
@@ -337,6 +346,11 @@ def main(argv=None):
         return 2
     if args.out:
         os.makedirs(args.out, exist_ok=True)
+    settings = {}
+    if args.key_poses is not None:
+        settings["key_poses"] = args.key_poses
+    if args.force_rate is not None:
+        settings["force_rate_weight"] = args.force_rate
     rows = []
     for trial in (("walk", "run") if args.trial == "all" else (args.trial,)):
         loader, full, quick = TRIALS[trial]
@@ -352,7 +366,7 @@ def main(argv=None):
               f"{oracle['fit_mm'][1]:.1f} mm max; {oracle['seconds']:.1f} s")
         rows.append((trial, motion, "oracle: true 3D motion (m(a_com-g), ID)", oracle))
         rows.append((trial, motion, "keyframes + physics interpolation",
-                     pipeline_row(motion, args.camera, args.seed, args.out)))
+                     pipeline_row(motion, args.camera, args.seed, args.out, settings)))
     print_grf_table(rows)
     print_moment_table(rows)
     print("\nTargets (issue 5): vertical GRF RMSE <= 8 % BW on walking; the oracle bounds what a "

@@ -1,7 +1,9 @@
 """Where a segment's unknowns live in the program's vector ``x``.
 
 Unknowns, in this order: the free B-spline controls of every dof group (the
-first and last controls of every dof are the key poses, not unknowns), the
+first and last controls of every dof are the key poses, not unknowns; with
+soft key poses, ``Segment.soft_keys``, they are unknowns too, and so is every
+contact place), the
 contact-force coefficients (frame by frame), the unknown contact places and
 distances.  A frame ``t`` sees a *window* of ``x``: the controls whose basis
 functions are non-zero at ``t`` (four per dof at most) and its own forces;
@@ -70,13 +72,17 @@ class Layout:
         # control index of each (dof, control) or -1 for the fixed ends
         self.ctrl = {}
         self.breaks = contact_breaks(seg) if settings.contact_breaks else []
+        # soft key poses: the end controls (the end poses) are unknowns as well
+        self.soft = bool(getattr(seg, "soft_keys", False))
+        self.free = slice(0, None) if self.soft else slice(1, -1)
         for g, dofs in enumerate((fine, coarse)):
             knots = bspline.knot_vector(n, fpc[g], self.breaks)
             nc = len(knots) - 4
             B0, B1, B2 = bspline.basis_from_knots(knots, n, dt)
             idx = -np.ones((nc, len(dofs)), np.int64)
-            k = (nc - 2) * len(dofs)
-            idx[1:-1] = np.arange(nx, nx + k).reshape(nc - 2, len(dofs))
+            n_free = nc if self.soft else nc - 2
+            k = n_free * len(dofs)
+            idx[self.free] = np.arange(nx, nx + k).reshape(n_free, len(dofs))
             nx += k
             self.groups.append((dofs, nc, B0, B1, B2, idx))
         self.n_ctrl = nx
@@ -104,15 +110,16 @@ class Layout:
         self.n_force = nx - self.n_ctrl
         # unknown contact locations
         self.ground_target = []      # per ground phase: (x index of x, y) or None
+        # with soft key poses the places the key poses gave are only the start
         for ph in seg.ground:
-            if ph.target is None:
+            if ph.target is None or self.soft:
                 self.ground_target.append(np.array([nx, nx + 1]))
                 nx += 2
             else:
                 self.ground_target.append(None)
         self.fixed_target = []
         for ph in seg.fixed:
-            if ph.target is None:
+            if ph.target is None or self.soft:
                 self.fixed_target.append(np.arange(nx, nx + 3))
                 nx += 3
             else:
@@ -169,7 +176,7 @@ class Layout:
             C = np.empty((nc, len(dofs)))
             C[0] = q_start[dofs]
             C[-1] = q_end[dofs]
-            C[1:-1] = x[idx[1:-1]]
+            C[self.free] = x[idx[self.free]]
             out.append(C)
         return out
 
@@ -188,6 +195,11 @@ class Layout:
         # knots a segment has more controls than frames, and a bare least-squares fit rings
         eps = 1e-3 * self.dt ** 2
         for dofs, nc, B0, B1, B2, idx in self.groups:
+            if self.soft:
+                A = np.vstack([B0, eps * B2])
+                rhs = np.vstack([q[:, dofs], np.zeros_like(q[:, dofs])])
+                x[idx] = np.linalg.lstsq(A, rhs, rcond=None)[0]
+                continue
             rhs = q[:, dofs] - np.outer(B0[:, 0], q_start[dofs]) - np.outer(B0[:, -1], q_end[dofs])
             acc = -eps * (np.outer(B2[:, 0], q_start[dofs]) + np.outer(B2[:, -1], q_end[dofs]))
             A = np.vstack([B0[:, 1:-1], eps * B2[:, 1:-1]])
@@ -236,10 +248,11 @@ def bounds(seg, layout):
     """Variable bounds: joint limits on the controls (widened to hold the key poses), forces."""
     lbx = np.full(layout.nx, -np.inf)
     ubx = np.full(layout.nx, np.inf)
-    lo = np.minimum(DOF_LOWER, np.minimum(seg.q_start, seg.q_end))
-    hi = np.maximum(DOF_UPPER, np.maximum(seg.q_start, seg.q_end))
+    keys = [seg.q_start, seg.q_end] + [v for _, v in seg.interior_keys]
+    lo = np.minimum(DOF_LOWER, np.min(keys, axis=0))
+    hi = np.maximum(DOF_UPPER, np.max(keys, axis=0))
     for dofs, nc, B0, B1, B2, idx in layout.groups:
-        free = idx[1:-1]
+        free = idx[layout.free]
         lbx[free] = lo[dofs][None, :]
         ubx[free] = hi[dofs][None, :]
     b = layout.beta_idx[layout.beta_idx >= 0]

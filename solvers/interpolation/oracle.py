@@ -4,7 +4,10 @@ The :class:`Oracle` evaluates the per-frame functions of ``framemodel``
 (mapped over the segment's frames, through zero-copy casadi buffers) once per
 iterate ``x`` and serves everything IPOPT asks at that ``x``:
 
-* ``f``: robust reprojection + torque + acceleration + prior + force terms;
+* ``f``: robust reprojection + torque + acceleration + prior + force terms, and
+  the quadratic terms of soft key poses (``Settings.key_poses == "soft"``: the
+  poses at the keyframes against the given ones) and of the force rate
+  (``Settings.force_rate_weight``);
 * ``g``: the root rows (units of ``m g``), the contact rows (units of 0.1 m,
   ``CONTACT_SCALE``), then the interior key poses (rad, m);
 * ``grad_f``, ``jac_g``: exact, by the chain rule through the spline windows
@@ -150,24 +153,37 @@ class Oracle:
             for t in range(ph.start - f0, ph.end - f0 + 1):
                 active[(t, ph.point)] = i
         rows = []   # (kind, t, point j, comp, phase i, phase i2 / point j2, fixed?)
+        # hard key poses: the end frames' poses are constants, their contacts unenforceable
+        lo_t, hi_t = (0, n - 1) if lay.soft else (1, n - 2)
+        # soft key poses, a ball whose place is unknown: the heel-ball line leaves the place
+        # free along the line, so at one frame of each double support the ball keeps all three
+        # coordinates (one such frame: at two the rigid heel-ball distance makes the rows
+        # dependent).  Not with hard key poses: measured on the run of table 1 (places no
+        # keyframe fixes) the slide fell from 1.9 to 0.5 mm but the segment no longer converged
+        # in 150 iterations.
+        pinned = set()
         for (t, point), i in sorted(active.items()):
-            if not 0 < t < n - 1:
+            if not lo_t <= t <= hi_t:
                 continue
             heel = "ankle" + point[3:]
-            if point.startswith("toe") and (t, heel) in active:
+            free_place = lay.soft and lay.ground_target[i] is not None
+            if point.startswith("toe") and (t, heel) in active and free_place and i not in pinned:
+                pinned.add(i)
+                rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
+            elif point.startswith("toe") and (t, heel) in active:
                 rows.append((_HEIGHT, t, _P[point], 2, i, -1, 0))
                 rows.append((_LINE, t, _P[point], 0, i, active[(t, heel)], 0))
             else:
                 rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
         for i, ph in enumerate(seg.fixed):
-            for t in range(max(ph.start - f0, 1), min(ph.end - f0, n - 2) + 1):
+            for t in range(max(ph.start - f0, lo_t), min(ph.end - f0, hi_t) + 1):
                 rows += [(_POINT, t, _P[ph.point], c, i, -1, 1) for c in range(3)]
         for i, ph in enumerate(seg.distance):
-            for t in range(max(ph.start - f0, 1), min(ph.end - f0, n - 2) + 1):
+            for t in range(max(ph.start - f0, lo_t), min(ph.end - f0, hi_t) + 1):
                 rows.append((_DIST, t, _P[ph.points[0]], 0, i, _P[ph.points[1]], 0))
         # out of ground contact a sole stays above the floor (an inequality row)
         for point in names.FOOT_CONTACT_POINTS:
-            for t in range(1, n - 1):
+            for t in range(lo_t, hi_t + 1):
                 if (t, point) not in active:
                     rows.append((_ABOVE, t, _P[point], 2, -1, -1, 0))
         R = np.array(rows, np.int64).reshape(-1, 7)
@@ -178,7 +194,7 @@ class Oracle:
         # interior key poses: q_d(t) = key, linear in the controls (rows after the contacts)
         kr, kc, kv, kq = [], [], [], []
         row = 0
-        for t, qk in seg.interior_keys:
+        for t, qk in ([] if lay.soft else seg.interior_keys):
             for dofs, nc, B0, B1, B2, idx in lay.groups:
                 for j, d in enumerate(dofs):
                     for k in range(1, nc - 1):
@@ -271,9 +287,9 @@ class Oracle:
         lay = self.lay
         rows, cols, vals = [], [], []
         for dofs, nc, B0, B1, B2, idx in lay.groups:
-            A2, A0 = B2[:, 1:-1], B0[:, 1:-1]
+            A2, A0 = B2[:, lay.free], B0[:, lay.free]
             H = 2 * self.w_acc * (A2.T @ A2) + 2 * self.w_prior * (A0.T @ A0)
-            free = idx[1:-1]
+            free = idx[lay.free]
             for d in range(len(dofs)):
                 r, c = np.meshgrid(free[:, d], free[:, d], indexing="ij")
                 rows.append(r.ravel())
@@ -286,11 +302,93 @@ class Oracle:
         vals += [np.full(len(force), 2 * self.w_force), np.full(len(targets), 2 * self.w_target)]
         H = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(lay.nx, lay.nx)).tocsc()
+        self._key_prior()
+        self._force_rate()
+        for A, Wm, _ in self._linear_terms():
+            H = H + (2.0 * (A.T @ (Wm @ A))).tocsc()
         # The per-dof blocks are dense products of B-spline bases whose supports mostly do
         # not overlap: their exact zeros, left in the pattern, made MUMPS couple every
         # control of a dof across the segment (measured: linear solves 2.3-3.8x slower).
         H.eliminate_zeros()
         self.H_const = H.tocoo()
+
+    def _key_prior(self):
+        """Soft key poses: ``(A x - b)^T W (A x - b)``, the poses at the keyframes
+        (``A x``, linear in the controls) against the keyframe stage's (``b``)."""
+        seg, lay = self.seg, self.lay
+        self.key_A = self.key_W = self.key_b = None
+        if not lay.soft or not seg.key_prior:
+            return
+        rows, cols, vals = [], [], []
+        b = np.empty(len(seg.key_prior) * N_D)
+        blocks = []
+        for k, (t, qk, Wk) in enumerate(seg.key_prior):
+            b[k * N_D:(k + 1) * N_D] = qk
+            blocks.append(Wk)
+            for dofs, nc, B0, B1, B2, idx in lay.groups:
+                nz = np.flatnonzero(B0[t])
+                for j, d in enumerate(dofs):
+                    rows += [k * N_D + d] * len(nz)
+                    cols += idx[nz, j].tolist()
+                    vals += B0[t, nz].tolist()
+        sp = self.sp
+        self.key_A = sp.csr_matrix((vals, (rows, cols)), shape=(len(b), lay.nx))
+        self.key_W = sp.block_diag(blocks, format="csr")
+        self.key_b = b
+
+    def _force_rate(self):
+        """``force_rate_weight`` x the integral of |dF/dt|^2 over the segment, F the total
+        contact force in units of m g (sum over frames of |F(t+1) - F(t)|^2 / dt): the
+        ground does not change its push on the body by body weights from one frame to the
+        next (the spikes at heel strikes and lifts); as an integral it means the same at
+        any frame rate."""
+        lay, n = self.lay, self.n
+        self.rate_A = None
+        w = float(getattr(self.s, "force_rate_weight", 0.0))
+        if not w or n < 2 or not lay.n_force:
+            return
+        D = framemodel.friction_basis(self.s.mu)               # (3, N_BASIS)
+        rows, cols, vals = [], [], []
+        for t in range(n):
+            for sign, r0 in ((1.0, 3 * (t - 1)), (-1.0, 3 * t)):
+                if not 0 <= r0 // 3 < n - 1:
+                    continue
+                for k in range(framemodel.N_APPLY):
+                    if lay.beta_idx[t, k, 0] < 0:
+                        continue
+                    for c in range(3):
+                        rows += [r0 + c] * framemodel.N_BASIS
+                        cols += lay.beta_idx[t, k].tolist()
+                        vals += (sign * D[c]).tolist()
+                for j in range(len(lay.fixed_points)):
+                    if lay.ffix_idx[t, j, 0] < 0:
+                        continue
+                    rows += [r0 + c for c in range(3)]
+                    cols += lay.ffix_idx[t, j].tolist()
+                    vals += [sign] * 3
+        m = 3 * (n - 1)
+        self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m, lay.nx))
+        self.rate_W = self.sp.identity(m, format="csr") * (w / lay.dt)
+        self.rate_b = np.zeros(m)
+
+    def _linear_terms(self):
+        """The quadratic terms ``(A x - b)^T W (A x - b)`` as (A, W, b)."""
+        out = []
+        if self.key_A is not None:
+            out.append((self.key_A, self.key_W, self.key_b))
+        if self.rate_A is not None:
+            out.append((self.rate_A, self.rate_W, self.rate_b))
+        return out
+
+    def key_prior_value(self, x):
+        """Value of the key-pose prior and force-rate terms and their gradient (nx,)."""
+        f, g = 0.0, None
+        for A, Wm, b in self._linear_terms():
+            r = A @ x - b
+            Wr = Wm @ r
+            f += float(r @ Wr)
+            g = 2.0 * (A.T @ Wr) if g is None else g + 2.0 * (A.T @ Wr)
+        return f, g
 
     @staticmethod
     def _csc(shape, rows, cols):
@@ -485,7 +583,8 @@ class Oracle:
         return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2))
                 + self.w_acc * float(np.sum(Q[2] ** 2))
                 + self.w_prior * float(np.sum((Q[0] - self.q_prior) ** 2))
-                + self.w_force * float(forces @ forces) + self.w_target * float(dx @ dx))
+                + self.w_force * float(forces @ forces) + self.w_target * float(dx @ dx)
+                + self.key_prior_value(x)[0])
 
     def g(self, x):
         c = self.evaluate(x)
@@ -516,7 +615,10 @@ class Oracle:
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             gC = (2 * self.w_acc * (B2.T @ Q[2][:, dofs])
                   + 2 * self.w_prior * (B0.T @ (Q[0][:, dofs] - self.q_prior[:, dofs])))
-            grad[idx[1:-1].ravel()] += gC[1:-1].ravel()
+            grad[idx[lay.free].ravel()] += gC[lay.free].ravel()
+        gk = self.key_prior_value(x)[1]
+        if gk is not None:
+            grad += gk
         fs = slice(lay.n_ctrl, lay.n_ctrl + lay.n_force)
         grad[fs] += 2 * self.w_force * x[fs]
         ts = slice(lay.n_ctrl + lay.n_force, lay.nx)

@@ -25,6 +25,7 @@ caller can show it, but the command line writes nothing for it.
 """
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -40,6 +41,7 @@ from . import framemodel
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
 from .resimulate import resimulate
+from .init import solve_with_start
 from .solve import solve_segments, velocity_jumps
 
 __all__ = ["interpolate", "interpolate_actor"]
@@ -100,6 +102,10 @@ def interpolate(capture, keyframe_result, log, settings=None, physics=True, warm
         if frames is None:
             keys = [k for a in capture.actors for k in a.keyframes]
             frames = (min(keys), max(keys)) if keys else (0, 0)
+        # a re-solve holds the previous motion at the keyframes and solves only the
+        # segments around the correction: key poses as constraints (the soft program is
+        # one over the whole clip)
+        settings = replace(settings or Settings(), key_poses="hard")
         return resolve(capture, warm_start, frames, log, settings, physics, refit_keys)
     if frames is not None or tuple(refit_keys):
         raise ValueError("frames, refit_keys: only with warm_start (a previous result)")
@@ -145,7 +151,7 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
         log.info(f"actor {name!r}: {len(unknown)} ground contact phase(s) have no keyframe; their "
                  "places are estimated from the images")
     n_messages = len(log.messages)
-    solutions = solve_segments(prob, log.sub(0.0, 0.9), physics=physics)
+    solutions = solve_with_start(prob, log.sub(0.0, 0.9), physics, solve=solve_segments)
     t_solve = time.perf_counter() - t0 - t_build
     log.progress(0.92, "re-simulating")
     # one BLAS thread: on the shared two-core machine multithreaded OpenBLAS took
@@ -296,7 +302,9 @@ def _slide_and_penetration(prob, X):
     for ph in prob.ground:
         j = _P[ph.point]
         seg = X[prob.index(ph.start):prob.index(ph.end) + 1, j]
-        ref = ph.target if ph.target is not None else seg.mean(axis=0)
+        # soft key poses: the place is solved, the key poses' is only where it started
+        held = ph.target is not None and prob.settings.key_poses == "hard"
+        ref = ph.target if held else seg.mean(axis=0)
         slides.extend(np.linalg.norm(seg[:, :2] - np.asarray(ref)[:2], axis=1).tolist())
     for point in names.FOOT_CONTACT_POINTS:
         z = X[:, _P[point], 2] - prob.sole_height(point)

@@ -72,11 +72,48 @@ class Settings:
     force_weight : float
         Small weight on the squared contact forces (units of ``m g``): makes
         the split among the friction basis vectors unique.
+    force_rate_weight : float
+        Weight (s) on the integral over time of the squared rate of change of
+        the total contact force (units of ``m g`` per s; the sum over frames
+        of ``|F(t+1) - F(t)|^2 / dt``): damps the one- or two-frame spikes of
+        several body weights at heel strikes and lifts.  0 by default: real
+        landings are impulsive (with 15 the CMU and DeepMimic jumps' joint
+        error rose to 9.6 cm); 15 took the OpenSim walk with soft key poses
+        from 66 to 6.8 % body weight.
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images
         and physics leave free (the twist of a straight limb, the neck's
         twist), far below the image term's curvature.
+    key_poses : {"hard", "soft"}
+        ``hard`` (default): each segment between keyframes is its own
+        program, its end poses held exactly.  ``soft``: the key poses are
+        priors, not constraints: the whole clip is one program, every key
+        pose (the first and last included) a set of unknowns shared by the
+        frames on both sides, pulled towards the given pose with the widths
+        below; the keyframe's observations, contacts and dynamics hold there
+        as at any frame, and the velocity is continuous across keyframes.
+        For key poses from the keyframe stage, whose roots sit centimetres
+        off the path the tracks imply (held hard the motion kinks into them:
+        on the OpenSim walk, hard gave a vertical GRF error of 131 % body
+        weight or does not converge, soft 66 %, soft with
+        ``force_rate_weight = 15`` 6.8 %, when it converges: it depends on
+        the key poses).  Not the default: with exact key poses the prior
+        gives way to what the objective prefers (the recordings of
+        ``benchmarks/interpolation.py``: CMU 3.25 -> 6.82 cm, DeepMimic jump
+        2.97 -> 5.34, run 14.63 -> 22.28, walk 5.49 -> 6.99;
+        docs/design/interpolation.md, "Soft key poses").  A soft program that
+        fails is solved again hard, with a warning; the result is a success
+        only when that converges.
+    key_depth_sigma_m : float
+        Width (m) of a key pose's root-translation prior along the camera ray
+        through the root: what a monocular keyframe stage knows worst.
+    key_lateral_px : float
+        Width of the root-translation prior across the ray, in pixels at the
+        root's depth (``depth * key_lateral_px / focal`` metres).
+    key_angle_sigma_rad : float
+        Width (rad) of the prior on the key poses' root rotation and joint
+        angles.
     join_flights : bool
         Solve the segments on both sides of a keyframe in flight as one
         program, the key pose held (one ballistic arc, velocity continuous);
@@ -140,7 +177,12 @@ class Settings:
     accel_weight: float = 3000.0
     force_weight: float = 1e-3
     prior_weight: float = 10.0
+    force_rate_weight: float = 0.0
     contact_breaks: bool = False
+    key_poses: str = "hard"
+    key_depth_sigma_m: float = 0.03
+    key_lateral_px: float = 1.0
+    key_angle_sigma_rad: float = 0.03
     join_flights: bool = False
     fine_frames_per_control: float = 1.0
     coarse_frames_per_control: float = 2.0
@@ -163,10 +205,14 @@ class Settings:
                   ("noise_px", self.noise_px > 0), ("image_weight", self.image_weight >= 0),
                   ("torque_weight", self.torque_weight >= 0),
                   ("accel_weight", self.accel_weight >= 0), ("force_weight", self.force_weight >= 0),
+                  ("force_rate_weight", self.force_rate_weight >= 0),
                   ("fine_frames_per_control", self.fine_frames_per_control > 0),
                   ("coarse_frames_per_control", self.coarse_frames_per_control > 0),
                   ("max_iter", self.max_iter >= 1), ("tol", self.tol > 0),
-                  ("max_flight_s", self.max_flight_s > 0)]
+                  ("max_flight_s", self.max_flight_s > 0),
+                  ("key_depth_sigma_m", self.key_depth_sigma_m > 0),
+                  ("key_lateral_px", self.key_lateral_px > 0),
+                  ("key_angle_sigma_rad", self.key_angle_sigma_rad > 0)]
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"settings.{name}: invalid value {getattr(self, name)!r}")
@@ -174,6 +220,8 @@ class Settings:
             raise ValueError(f"settings.robust: expected cauchy, geman_mcclure or l2, got {self.robust!r}")
         if self.continuity not in ("velocity", "position"):
             raise ValueError(f"settings.continuity: expected velocity or position, got {self.continuity!r}")
+        if self.key_poses not in ("soft", "hard"):
+            raise ValueError(f"settings.key_poses: expected soft or hard, got {self.key_poses!r}")
         if self.hessian not in ("gauss-newton", "limited-memory"):
             raise ValueError(f"settings.hessian: expected gauss-newton or limited-memory, got {self.hessian!r}")
         unknown = set(self.source_weights) - set(SOURCES)
@@ -248,8 +296,16 @@ class Segment:
         Their weights (0 where none).
     ground, fixed, distance : lists of phases clipped to the segment.
     interior_keys : list of (int, ndarray (37,))
-        Keyframes inside the segment (in a flight): frame offset and key pose,
-        held by equality constraints.
+        Keyframes inside the segment: frame offset and key pose, held by
+        equality constraints (``hard``) or priors (``soft``).
+    soft_keys : bool
+        The key poses (ends included) are priors, not constraints
+        (``Settings.key_poses == "soft"``): the spline's end controls are
+        unknowns too.
+    key_prior : list of (int, ndarray (37,), ndarray (37, 37))
+        With ``soft_keys``: per keyframe (ends included) its frame offset, its
+        pose and the prior's information matrix (inverse covariance, rad^-2 /
+        m^-2; the root translation's 3x3 block from the camera ray).
     """
 
     index: int
@@ -266,6 +322,8 @@ class Segment:
     fixed: list
     distance: list
     interior_keys: list = field(default_factory=list)
+    soft_keys: bool = False
+    key_prior: list = field(default_factory=list)
 
     @property
     def n(self):
@@ -351,11 +409,13 @@ class ActorProblem:
         keyframe inside it are solved as one, the key pose held by equality
         constraints.
         """
+        last = len(self.key_frames) - 1
+        if self.settings.key_poses == "soft":
+            return [0, last]
         airborne = set()
         if self.settings.join_flights:
             for a, b in self.flights:
                 airborne.update(range(a, b + 1))
-        last = len(self.key_frames) - 1
         return [i for i, k in enumerate(self.key_frames) if i in (0, last) or int(k) not in airborne]
 
     @property
@@ -389,10 +449,34 @@ class ActorProblem:
                     out.append(replace(ph, start=s, end=e))
             return out
 
+        soft = self.settings.key_poses == "soft"
+        prior = [(int(self.key_frames[k]) - a, self.key_q[k].copy(), self.key_information(k))
+                 for k in range(ka, kb + 1)] if soft else []
         return Segment(index, self.frames[ia:ib].copy(), self.key_q[ka].copy(), self.key_q[kb].copy(),
                        self.cam_R[ia:ib], self.cam_t[ia:ib], self.cam_f[ia:ib], self.cam_c[ia:ib],
                        self.uv[ia:ib], self.w[ia:ib], clip(self.ground), clip(self.fixed),
-                       clip(self.distance), interior)
+                       clip(self.distance), interior, soft, prior)
+
+    def key_information(self, k):
+        """Information matrix (37, 37) of the prior on key pose ``k`` (an index of ``key_frames``).
+
+        Root translation: a width of ``key_depth_sigma_m`` along the camera ray
+        through the key pose's root and of ``key_lateral_px`` (converted to
+        metres at the root's depth) across it; every angle
+        ``key_angle_sigma_rad``, independent.
+        """
+        s = self.settings
+        i = self.index(self.key_frames[k])
+        R, t, f = self.cam_R[i], self.cam_t[i], float(self.cam_f[i])
+        root = self.key_q[k, :3]
+        centre = -R.T @ t                                   # x_cam = R X + t
+        ray = root - centre
+        depth = float(np.linalg.norm(ray))
+        d = ray / max(depth, 1e-9)
+        lateral = max(depth, 1e-3) * s.key_lateral_px / f
+        W = np.diag(np.full(N_DOFS, 1.0 / s.key_angle_sigma_rad ** 2))
+        W[:3, :3] = (np.eye(3) - np.outer(d, d)) / lateral ** 2 + np.outer(d, d) / s.key_depth_sigma_m ** 2
+        return W
 
 
 # ---------------------------------------------------------------------------

@@ -15,9 +15,12 @@ import multiprocessing as mp
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..log import Cancelled
+from ..skeleton.definition import N_DOFS
 from . import framemodel
 from .transcription import solve_segment
 
@@ -73,7 +76,10 @@ def _warm_functions(prob):
 def solve_segments(prob, log, physics=True, q_init=None, workers=None):
     """Solve every segment of ``prob``, then make the velocities continuous.
 
-    Pass 1 solves the segments independently (in parallel).  When
+    Pass 1 solves the segments independently (in parallel); with
+    ``settings.key_poses == "soft"`` there is one program over the clip, and
+    when it fails the segments are solved with the key poses held
+    (``_hard_if_soft_failed``).  When
     ``settings.continuity == "velocity"`` and there are several segments,
     pass 2 re-solves each one from its pass-1 solution with the velocity at
     every interior keyframe held at the mean of the two neighbours' (so the
@@ -101,8 +107,15 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
     ------
     Cancelled
         The user cancelled.
+    ValueError
+        ``q_init`` is not a finite (F, 37) array.
     """
     n = prob.n_segments
+    if q_init is not None:
+        q_init = np.asarray(q_init, float)
+        if q_init.shape != (prob.n_frames, N_DOFS) or not np.all(np.isfinite(q_init)):
+            raise ValueError(f"q_init: expected finite poses of shape ({prob.n_frames}, {N_DOFS}) "
+                             f"(frames {prob.frames[0]}..{prob.frames[-1]}), got shape {q_init.shape}")
     if workers is None:
         workers = default_workers(n, prob.settings)
     workers = max(1, min(int(workers), n))
@@ -119,6 +132,8 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
     _warm_functions(prob)
     jobs = [(i, (physics, init_for(i))) for i in range(n)]
     first = _run(prob, jobs, workers, log.sub(*span1), "")
+    if prob.settings.key_poses == "soft":
+        return _hard_if_soft_failed(prob, first, physics, q_init, workers, log)
     first = _split_failed_flights(prob, first, physics, log)
     if not second or len(first) != n:
         return first
@@ -136,6 +151,29 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
     for i, sol in enumerate(final):
         sol.stats["velocity_jump_pass1"] = jumps1[i] if i < len(jumps1) else None
     return final
+
+
+def _hard_if_soft_failed(prob, solutions, physics, q_init, workers, log):
+    """The soft-key program did not converge: solve the segments with the key poses held.
+
+    The returned motion is then the hard one, a success only if every one of
+    its segments converged (else the soft program's failure is returned).
+    """
+    sol = solutions[0]
+    if sol.status in ("converged", "cancelled") or len(prob.key_frames) < 2:
+        return solutions
+    hard = replace(prob, settings=replace(prob.settings, key_poses="hard"))
+    pieces = solve_segments(hard, log, physics=physics, q_init=q_init, workers=workers)
+    if all(p.status == "converged" for p in pieces):
+        log.warning(f"frames {prob.frames[0]}..{prob.frames[-1]}: the program with soft key poses "
+                    f"stopped ({sol.ipopt_status}, {sol.iterations} iterations); the segments were solved "
+                    "with the key poses held (settings.key_poses = 'hard'), so the motion may kink into "
+                    "the keyframes")
+        for p in pieces:
+            p.stats["hard_after_soft"] = {"ipopt_status": sol.ipopt_status, "iterations": sol.iterations,
+                                          "seconds": round(sol.seconds, 3)}
+        return pieces
+    return solutions
 
 
 def _split_failed_flights(prob, solutions, physics, log):

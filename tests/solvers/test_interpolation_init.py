@@ -1,0 +1,165 @@
+"""The starting motion of the interpolation (``solvers.interpolation.init``).
+
+Scenes: a standing pose that swings its right leg and arm out and back between
+two equal key poses (what a linear interpolation cannot see), seen by a static
+camera with 1 px tracking noise, the left foot on the ground throughout; and the
+DeepMimic run of table 1 (skipped without the evaluation data).  No test is
+timed (the cost: ``docs/design/interpolation.md``, "Starting motion").
+"""
+
+import importlib.util
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solvers import names
+from solvers.formats import parse_capture
+from solvers.skeleton import DOF_INDEX, DOF_LOWER, DOF_UPPER, forward_kinematics
+
+ROOT = Path(__file__).resolve().parents[2]
+P = names.POINT_INDEX
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _function_cache(tmp_path_factory):
+    # the built casadi Functions are cached on disk: keep them out of the home folder
+    old = os.environ.get("VIDEOMOCAP_CACHE_DIR")
+    os.environ["VIDEOMOCAP_CACHE_DIR"] = str(tmp_path_factory.mktemp("casadi"))
+    yield
+    if old is None:
+        os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
+    else:
+        os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+
+
+def swing_problem(offsets, frames=21, noise=1.0, azimuth_deg=30.0):
+    """Problem of a standing pose plus ``offsets`` (dof -> amplitude, rad) * sin(pi t):
+    equal key poses at the first and last frame, the left foot in ground contact."""
+    from solvers.interpolation.problem import Settings, build_problem
+    from solvers.interpolation.reference import keyframe_result_from_truth
+    from solvers.scenes.cameras import static_camera
+    from solvers.scenes.capture_builder import make_capture
+    from solvers.scenes.motions import Motion, procedural_jump
+    stand = procedural_jump(fps=30.0)
+    q = np.repeat(stand.q[:1], frames, axis=0)
+    s = np.sin(np.pi * np.arange(frames) / (frames - 1))
+    for dof, amp in offsets.items():
+        q[:, DOF_INDEX[dof]] += amp * s
+    X = forward_kinematics(q, stand.lengths)
+    on = np.ones(frames, bool)
+    m = Motion("swing", 30.0, X, q, stand.lengths, stand.sole_heights,
+               {"ankle.L": on, "toe.L": on}, stand.mass_kg, stand.height_m)
+    doc, truth = make_capture(m, static_camera(m, azimuth_deg=azimuth_deg), keyframes=[1, frames], noise_px=0.0,
+                              track_noise_px=noise, seed=0)
+    capture = parse_capture(doc)
+    kr = keyframe_result_from_truth(capture, truth)
+    return build_problem(capture, kr, capture.actors[0].name, Settings()), truth
+
+
+def joint_error_cm(q, truth, frames):
+    X = forward_kinematics(q, truth.lengths)
+    return float(np.linalg.norm(X - truth.points[frames - 1], axis=-1).mean()) * 100.0
+
+
+@pytest.fixture(scope="module")
+def swing():
+    from solvers.interpolation.init import propagated_motion
+    # seen from the side: a front view cannot tell a leg swung forward from one swung back
+    prob, truth = swing_problem({"femur.R.flex": 0.9, "tibia.R.flex": 0.8, "humerus.R.flex": 1.2},
+                                azimuth_deg=90.0)
+    return prob, truth, propagated_motion(prob)
+
+
+def test_start_follows_a_swing_the_linear_interpolation_misses(swing):
+    from solvers.interpolation.reference import linear_interpolation
+    prob, truth, q = swing
+    q_lin = linear_interpolation(prob.key_frames, prob.key_q, prob.frames)
+    assert np.allclose(q_lin, q_lin[0])                       # equal key poses: no motion at all
+    e_lin = joint_error_cm(q_lin, truth, prob.frames)
+    e = joint_error_cm(q, truth, prob.frames)
+    assert e_lin > 6.0
+    assert e < 0.4 * e_lin
+    mid = len(q) // 2
+    q_true = truth.q[prob.frames - 1]
+    for dof in ("femur.R.flex", "tibia.R.flex", "humerus.R.flex"):
+        d = DOF_INDEX[dof]
+        swing_true = q_true[mid, d] - q_true[0, d]
+        assert (q[mid, d] - q[0, d]) > 0.5 * swing_true, dof
+
+
+def test_start_holds_the_key_poses_and_the_contacts(swing):
+    prob, truth, q = swing
+    for k, kq in zip(prob.key_frames, prob.key_q):
+        assert np.array_equal(q[prob.index(k)], kq)
+    X = forward_kinematics(q, prob.lengths)
+    for ph in prob.ground:
+        assert ph.point in ("ankle.L", "toe.L")
+        place = X[prob.index(ph.start), P[ph.point]]
+        path = X[prob.index(ph.start):prob.index(ph.end) + 1, P[ph.point]]
+        assert np.max(np.linalg.norm(path - place, axis=1)) < 0.005      # within 5 mm
+        assert np.max(np.abs(path[:, 2] - prob.sole_height(ph.point))) < 0.005
+    # the swinging foot stays above the floor
+    for point in ("ankle.R", "toe.R"):
+        assert np.min(X[:, P[point], 2] - prob.sole_height(point)) > -0.005
+
+
+def test_start_stays_within_the_joint_limits():
+    from solvers.interpolation.init import propagated_motion
+    # the images show the right knee hyperextended by 35 degrees, past its limit (-8)
+    prob, truth = swing_problem({"tibia.R.flex": -0.9, "femur.R.flex": 0.5}, azimuth_deg=90.0)
+    d = DOF_INDEX["tibia.R.flex"]
+    assert np.min(truth.q[:, d]) < DOF_LOWER[d] - 0.3
+    q = propagated_motion(prob)
+    lo = np.minimum(DOF_LOWER, prob.key_q.min(axis=0))
+    hi = np.maximum(DOF_UPPER, prob.key_q.max(axis=0))
+    assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+    # it followed the images up to the limit
+    assert np.min(q[:, d]) < DOF_LOWER[d] + 0.05
+
+
+def test_starting_motion_options(swing):
+    from dataclasses import replace
+    from solvers.interpolation import init
+    prob, truth, q = swing
+    assert init.starting_motion(prob, "linear") is None
+    # the "no image" comparison gets no start fitted to the images
+    assert init.starting_motion(replace(prob, settings=replace(prob.settings, image_weight=0.0))) is None
+    assert np.allclose(init.starting_motion(prob), q)
+    with pytest.raises(ValueError, match="start"):
+        init.starting_motion(prob, "cubic")
+    with pytest.raises(ValueError, match="start"):
+        init.solve_with_start(prob, None, start="cubic")
+
+
+def _benchmark():
+    spec = importlib.util.spec_from_file_location("bench_interpolation", ROOT / "benchmarks" / "interpolation.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
+                         / "deepmimic" / "humanoid3d_run.txt").is_file(), reason="evaluation data absent")
+def test_run_of_table_1_improves(monkeypatch):
+    """The DeepMimic run (24 frames, keyframes at 1 and 24): from the linear start the
+    solution reprojects far above the noise, the propagated start reaches a lower
+    objective and a smaller 3D error."""
+    from solvers.interpolation import init
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.log import Log
+    bench = _benchmark()
+    capture, truth, kr = bench.scene(bench.load("run", quick=True))
+    errors, results = {}, {}
+    for start in ("linear", "auto"):
+        monkeypatch.setattr(init, "DEFAULT_START", start)
+        res = interpolate(capture, kr, Log())
+        a = res.actors[0]
+        results[start] = a.diagnostics
+        errors[start] = joint_error_cm(a.dof_values, truth, a.frames)
+    assert results["auto"]["status"] == "converged"
+    assert results["linear"]["reprojection_px_mean"] > 2.0 * 2.0      # 2 px noise: a wrong basin
+    assert results["auto"]["reprojection_px_mean"] < results["linear"]["reprojection_px_mean"] - 1.0
+    assert errors["auto"] < errors["linear"] - 5.0, errors
+    assert errors["auto"] < 12.0, errors
