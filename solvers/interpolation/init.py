@@ -50,8 +50,8 @@ from ..skeleton import DOF_LOWER, DOF_UPPER, N_DOFS
 
 __all__ = ["solve_with_start", "starting_motion", "propagated_motion", "DEFAULT_START"]
 
-#: How ``pipeline.interpolate_actor`` starts the segment programs (a setting for
-#: ``problem.Settings`` is asked for: ``start``; until then this module-level default):
+#: How ``pipeline.interpolate_actor`` starts the segment programs when
+#: ``problem.Settings.start`` does not say (its default is the same):
 #:
 #: ``"auto"``        from the linear interpolation; a segment whose solution then
 #:                   reprojects more than ``RESOLVE_PX_FACTOR`` times the pixel noise,
@@ -133,7 +133,8 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
     from .transcription import solve_segment
     if solve is None:
         from .solve import solve_segments as solve
-    start = DEFAULT_START if start is None else start
+    if start is None:
+        start = getattr(getattr(prob, "settings", None), "start", None) or DEFAULT_START
     if start not in ("auto", "propagated", "linear"):
         raise ValueError(f"start: expected 'auto', 'propagated' or 'linear', got {start!r}")
     if start != "auto":

@@ -72,6 +72,13 @@ class Settings:
     force_weight : float
         Small weight on the squared contact forces (units of ``m g``): makes
         the split among the friction basis vectors unique.
+    start : {"auto", "propagated", "linear"}
+        Starting motion of the segment programs (``init.solve_with_start``):
+        ``auto`` solves from the linear interpolation of the key poses and again,
+        from frame-by-frame fits propagated from the keyframes, the segments that
+        then reproject far above the noise or do not converge (measured: the run
+        14.6 -> 8.1 cm, the others unchanged); ``propagated`` always from those
+        fits; ``linear`` never.
     force_rate_weight : float
         Weight (s) on the integral over time of the squared rate of change of
         the total contact force (units of ``m g`` per s; the sum over frames
@@ -178,6 +185,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     force_rate_weight: float = 0.0
+    start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "hard"
     key_depth_sigma_m: float = 0.03
@@ -220,6 +228,8 @@ class Settings:
             raise ValueError(f"settings.robust: expected cauchy, geman_mcclure or l2, got {self.robust!r}")
         if self.continuity not in ("velocity", "position"):
             raise ValueError(f"settings.continuity: expected velocity or position, got {self.continuity!r}")
+        if self.start not in ("auto", "propagated", "linear"):
+            raise ValueError(f"settings.start: expected auto, propagated or linear, got {self.start!r}")
         if self.key_poses not in ("soft", "hard"):
             raise ValueError(f"settings.key_poses: expected soft or hard, got {self.key_poses!r}")
         if self.hessian not in ("gauss-newton", "limited-memory"):

@@ -142,19 +142,18 @@ def _benchmark():
 
 @pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
                          / "deepmimic" / "humanoid3d_run.txt").is_file(), reason="evaluation data absent")
-def test_run_of_table_1_improves(monkeypatch):
+def test_run_of_table_1_improves():
     """The DeepMimic run (24 frames, keyframes at 1 and 24): from the linear start the
     solution reprojects far above the noise, the propagated start reaches a lower
     objective and a smaller 3D error."""
-    from solvers.interpolation import init
     from solvers.interpolation.pipeline import interpolate
     from solvers.log import Log
     bench = _benchmark()
     capture, truth, kr = bench.scene(bench.load("run", quick=True))
     errors, results = {}, {}
+    from solvers.interpolation.problem import Settings
     for start in ("linear", "auto"):
-        monkeypatch.setattr(init, "DEFAULT_START", start)
-        res = interpolate(capture, kr, Log())
+        res = interpolate(capture, kr, Log(), Settings(start=start))
         a = res.actors[0]
         results[start] = a.diagnostics
         errors[start] = joint_error_cm(a.dof_values, truth, a.frames)
