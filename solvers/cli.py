@@ -114,6 +114,16 @@ def build_parser():
     r.add_argument("-o", "--output", required=True, metavar="RESULT.json")
     r.add_argument("--stage", choices=("keyframes", "all"), default=None,
                    help="keyframes: key poses only; all (default): keyframes and interpolation")
+    r.add_argument("--mu", type=float, default=None, metavar="MU",
+                   help="ground friction coefficient of the physics (default 0.8)")
+    r.add_argument("--key-poses", choices=("hard", "soft"), default=None,
+                   help="hard (default): the keyframe stage's key poses are held exactly and the "
+                        "segments between them solved apart, in parallel; soft: the key poses are "
+                        "solved with the whole motion in one program, around the keyframe stage's "
+                        "estimate (better forces from estimated key poses, several times slower)")
+    r.add_argument("--force-rate", type=float, default=None, metavar="W",
+                   help="weight of the penalty on how fast the total contact force changes (default "
+                        "0; 15 smooths the spikes at heel strikes, and also real landings)")
     r.add_argument("--from", dest="previous", metavar="PREVIOUS.json", default=None,
                    help="re-solve from this previous result (of the same capture, with physics): "
                         "its bone lengths, camera and key poses are held, only the segments "
@@ -400,6 +410,15 @@ def _cmd_reconstruct(args, out, runner):
     _check_output(args.output, args.capture)
     names = ["keyframes"] if args.stage == "keyframes" else ["keyframes", "interpolation"]
     fns = [runner.load(n) for n in names]  # all before any runs: fail fast when one is missing
+    settings = _physics_settings(args)
+    if settings and len(fns) == 2:
+        interpolation = fns[1]
+
+        def with_settings(capture, keyframe_result, log):
+            from .interpolation.problem import Settings
+            return interpolation(capture, keyframe_result, log, Settings(**settings))
+
+        fns[1] = with_settings
     spans = [(0.0, 1.0)] if len(names) == 1 else [(0.0, 0.2), (0.2, 1.0)]
     result, timings = None, []
     for name, fn, span in zip(names, fns, spans):
@@ -411,6 +430,22 @@ def _cmd_reconstruct(args, out, runner):
     runner.save(names[-1], save_result, args.output, result)
     out.done(f"reconstructed ({', '.join(timings)}): {_summary(result, args.output)}")
     return EXIT_OK
+
+
+def _physics_settings(args):
+    """The interpolation settings the options ask for (``{}``: the defaults); exit 2 when bad."""
+    out = {}
+    if args.mu is not None:
+        if not (args.mu > 0 and args.mu < 1e3):
+            raise _Exit(EXIT_INVALID, f"--mu {args.mu}: expected a positive friction coefficient (e.g. 0.8)")
+        out["mu"] = float(args.mu)
+    if args.key_poses is not None:
+        out["key_poses"] = args.key_poses
+    if args.force_rate is not None:
+        if not args.force_rate >= 0:
+            raise _Exit(EXIT_INVALID, f"--force-rate {args.force_rate}: expected a weight >= 0")
+        out["force_rate_weight"] = float(args.force_rate)
+    return out
 
 
 def _cmd_check(args, out, runner):

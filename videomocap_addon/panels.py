@@ -339,6 +339,9 @@ class VIDEOMOCAP_PT_solver(_Panel, bpy.types.Panel):
         col.use_property_split = True
         col.prop(context.scene.videomocap, "friction_mu")
         col.prop(context.scene.videomocap, "use_physics")
+        sub = col.column()
+        sub.active = context.scene.videomocap.use_physics
+        sub.prop(context.scene.videomocap, "physics_mode")
 
 
 class VIDEOMOCAP_PT_capture_file(_Panel, bpy.types.Panel):

@@ -127,6 +127,16 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
     use_physics: BoolProperty(name="Physics", default=True,
                               description="Interpolate keyframes with the physics solver "
                                           "(off: key poses only)")
+    physics_mode: EnumProperty(
+        name="Key Poses", default='HELD',
+        items=[('HELD', "Held", "The key poses are held exactly and the segments between them "
+                "are solved apart, in parallel (fast; the paper's method)"),
+               ('REFINED', "Refined, Smooth Forces",
+                "The key poses are solved together with the whole motion, around their "
+                "estimates, and the contact forces are kept smooth: much better forces and "
+                "torques from estimated key poses (measured on walking: 7 % instead of 140 % "
+                "of body weight error), several times slower; landings are smoothed too")],
+        description="How the physics treats the key poses")
     show_overlay: BoolProperty(
         name="Skeleton Overlay", default=True,
         description="Draw the annotated skeleton over the frame in the Clip Editor")

@@ -193,14 +193,24 @@ def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=No
     plan = Plan(kind, clip.name, list(actors), capture, dict(track_points or {}))
     folder = jobs.new_workdir()
     try:
-        steps = _steps(plan, folder, frame, stage, context.scene.videomocap.use_physics, track_frame)
+        settings = context.scene.videomocap
+        steps = _steps(plan, folder, frame, stage, settings.use_physics, track_frame,
+                       physics_args=_physics_args(settings))
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
     return jobs.SolverJob(steps, folder, title=TITLES[kind]), plan, log
 
 
-def _steps(plan, folder, frame, stage, use_physics, track_frame=None):
+def _physics_args(settings):
+    """Command-line options of the physics stage from the scene's Solver settings."""
+    args = ["--mu", f"{float(settings.friction_mu):g}"] if settings.friction_mu > 0 else []
+    if settings.physics_mode == 'REFINED':
+        args += ["--key-poses", "soft", "--force-rate", "15"]
+    return args
+
+
+def _steps(plan, folder, frame, stage, use_physics, track_frame=None, physics_args=()):
     capture_path = _write(plan.capture, folder, "capture.json")
     plan.result_path = os.path.join(folder, "result.json")
     plan.tracked_path = os.path.join(folder, "tracked.json")
@@ -214,13 +224,15 @@ def _steps(plan, folder, frame, stage, use_physics, track_frame=None):
         return [jobs.Step("Key poses", ["reconstruct", capture_path, "-o", plan.result_path,
                                         "--stage", "keyframes"], plan.result_path)]
     if plan.kind == "INTERPOLATE":
+        physics = list(physics_args) if (stage or "all") == "all" else []
         return [jobs.Step("Interpolate", ["reconstruct", capture_path, "-o", plan.result_path,
-                                          "--stage", stage or "all"], plan.result_path)]
+                                          "--stage", stage or "all", *physics], plan.result_path)]
     if plan.kind == "ALL":
         return [jobs.Step("Track joints", ["track", capture_path, "-o", plan.tracked_path],
                           plan.tracked_path, weight=0.3),
                 jobs.Step("Reconstruct", ["reconstruct", plan.tracked_path, "-o", plan.result_path,
-                                          "--stage", "all" if use_physics else "keyframes"],
+                                          "--stage", "all" if use_physics else "keyframes",
+                                          *(physics_args if use_physics else ())],
                           plan.result_path, weight=0.7)]
     return _segment_steps(plan, folder, frame, stage)
 

@@ -746,3 +746,32 @@ def test_track_current_segment_leaves_the_other_segments_alone(clip, jump):
     inside_after = {f: v for f, v in after["knee.L"].items() if lo < f < hi}
     assert inside_after != inside_before
     assert all(after["knee.L"][k] == before["knee.L"][k] for k in (lo, hi))
+
+
+def test_solver_settings_reach_the_physics_command(clip):
+    """Friction and the key-pose mode of the Solver panel are passed to the physics."""
+    context = bpy.context
+    settings = context.scene.videomocap
+    job, plan, _ = solve_apply.prepare(context, "INTERPOLATE", clip, [ACTOR])
+    try:
+        args = job.steps[0].args
+        assert args[args.index("--mu") + 1] == "0.8" and "--key-poses" not in args
+    finally:
+        job.cleanup()
+    settings.friction_mu = 0.5
+    settings.physics_mode = 'REFINED'
+    for kind in ("INTERPOLATE", "ALL"):
+        job, plan, _ = solve_apply.prepare(context, kind, clip, [ACTOR])
+        try:
+            args = job.steps[-1].args
+            assert args[args.index("--mu") + 1] == "0.5"
+            assert args[args.index("--key-poses") + 1] == "soft"
+            assert float(args[args.index("--force-rate") + 1]) > 0
+        finally:
+            job.cleanup()
+    settings.use_physics = False                     # key poses only: no physics options
+    job, plan, _ = solve_apply.prepare(context, "ALL", clip, [ACTOR])
+    try:
+        assert "--mu" not in job.steps[-1].args
+    finally:
+        job.cleanup()

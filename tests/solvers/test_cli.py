@@ -396,3 +396,25 @@ def test_log_accepts_a_callable_cancel_and_rejects_others():
         Log(cancel=True)
     with pytest.raises(ValueError):
         log.sub(0.8, 0.2)
+
+
+def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file):
+    seen = []
+
+    def interpolation(capture, result, log, settings=None):
+        seen.append(settings)
+        return converged_interpolation(capture, result, log)
+
+    registry = {"keyframes": converged_keyframes, "interpolation": interpolation}
+    out = tmp_path / "r.json"
+    status, _, err = main("reconstruct", capture_file, "-o", out, registry=registry)
+    assert status == 0, err
+    assert seen == [None]                      # no option: the stage's own defaults
+    status, _, err = main("reconstruct", capture_file, "-o", out, "--mu", "0.4", "--key-poses", "soft",
+                          "--force-rate", "15", registry=registry)
+    assert status == 0, err
+    s = seen[-1]
+    assert (s.mu, s.key_poses, s.force_rate_weight) == (0.4, "soft", 15.0)
+    for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate")):
+        status, _, err = main("reconstruct", capture_file, "-o", out, *bad, registry=registry)
+        assert status == 2 and assert_one_line(err).count(name) == 1, err
