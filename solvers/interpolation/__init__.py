@@ -15,7 +15,9 @@ order the pipeline uses them:
                    rows and joint torques;
 ``transcription``  one segment as a casadi/IPOPT nonlinear program;
 ``solve``          segments in parallel (a process pool), with cancellation;
+``init``           the starting motion propagated from the keyframes;
 ``resimulate``     forward simulation of the torques and forces;
+``resolve``        the warm-started re-solve of a frame range (refinement);
 ``pipeline``       :func:`interpolate`, the stage the command line calls.
 
 Design notes and measured figures: ``docs/design/interpolation.md``.
