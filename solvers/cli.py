@@ -367,7 +367,8 @@ def _cmd_resolve(args, out, runner, capture):
         raise _Exit(EXIT_INVALID, f"--frames: {e}") from None
     refit = _parse_keys(args.refit_keys)
     previous = _load(args.previous, "result")
-    result = resolve_document(runner, capture, previous, frames, refit, args.previous)
+    mu = _physics_settings(args).get("mu")
+    result = resolve_document(runner, capture, previous, frames, refit, args.previous, mu=mu)
     runner.save("interpolation", save_result, args.output, result)
     spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
                       f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)
@@ -376,13 +377,20 @@ def _cmd_resolve(args, out, runner, capture):
     return EXIT_OK
 
 
-def resolve_document(runner, capture, previous, frames, refit, previous_name="--from"):
-    """Run the warm-started interpolation; ``_Exit`` on bad input or failure."""
+def resolve_document(runner, capture, previous, frames, refit, previous_name="--from", mu=None):
+    """Run the warm-started interpolation; ``_Exit`` on bad input or failure.
+
+    ``mu``: the ground friction of the physics (None: the default).
+    """
     fn = runner.load("interpolation")
 
     def stage(capture, previous, log):
         try:
-            return fn(capture, None, log, warm_start=previous, frames=frames, refit_keys=refit)
+            if mu is None:
+                return fn(capture, None, log, warm_start=previous, frames=frames, refit_keys=refit)
+            from .interpolation.problem import Settings
+            return fn(capture, None, log, Settings(mu=float(mu)), warm_start=previous, frames=frames,
+                      refit_keys=refit)
         except ValueError as e:
             field = getattr(e, "field", None)     # stages.py: a re-solve's bad input
             if field not in ("frames", "previous"):

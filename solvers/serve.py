@@ -15,8 +15,8 @@ Requests (stdin)::
     {"id": 8, "op": "ping"}
     {"op": "shutdown"}      (or end of stdin) exit once the running solve is over
 
-``frames`` is ``[lo, hi]`` or the text ``"lo..hi"``; ``refit_keys`` is
-optional.  Answers (stdout), each with the request's ``id``::
+``frames`` is ``[lo, hi]`` or the text ``"lo..hi"``; ``refit_keys`` and ``mu`` (the
+ground friction, as ``reconstruct --mu``) are optional.  Answers (stdout), each with the request's ``id``::
 
     {"event": "ready", "pid": 123, "warm_s": 0.4}                 once, at start
     {"id": 7, "event": "progress", "fraction": 0.5, "text": "..."}
@@ -213,11 +213,15 @@ class Server:
         refit = req.get("refit_keys") or []
         if not isinstance(refit, list) or not all(isinstance(v, int) for v in refit):
             raise cli._Exit(cli.EXIT_INVALID, "refit_keys: expected a list of frame numbers")
+        mu = req.get("mu")
+        if mu is not None and not (isinstance(mu, (int, float)) and not isinstance(mu, bool)
+                                   and 0 < mu < 1e3):
+            raise cli._Exit(cli.EXIT_INVALID, f"mu: expected a positive friction coefficient, got {mu!r}")
         capture = cli._load(capture_path, "capture")
         runner.source = capture_path
         cli._check_output(output, capture_path)
         previous = cli._load(previous_path, "result")
-        result = cli.resolve_document(runner, capture, previous, frames, refit, previous_path)
+        result = cli.resolve_document(runner, capture, previous, frames, refit, previous_path, mu=mu)
         runner.save("interpolation", save_compact, output, result)
         spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
                           f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)

@@ -110,7 +110,7 @@ def can_warm_start(previous_actor, keyframes):
     return covers_every_frame(previous_actor.frames, keys[0], keys[-1])
 
 
-def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path):
+def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path, mu=None):
     """The ``resolve`` request of a correction at ``frame``, and its :class:`Segment`.
 
     Parameters
@@ -143,6 +143,8 @@ def warm_request(capture, actor_name, frame, capture_path, previous_path, output
     request = {"op": "resolve", "capture": capture_path, "previous": previous_path,
                "output": output_path, "frames": [segment.lo, segment.hi],
                "refit_keys": [int(frame)] if int(frame) in keys else []}
+    if mu is not None and mu > 0:
+        request["mu"] = float(mu)
     return request, segment
 
 

@@ -487,6 +487,8 @@ def test_warm_request_and_when_a_result_can_seed_it():
     assert seg == refine.Segment(12, 10, 20, True, True)
     req, _ = refine.warm_request(capture, ACTOR, 20, "c.json", "p.json", "o.json")
     assert req["frames"] == [10, 30] and req["refit_keys"] == [20]   # a corrected key pose
+    req, _ = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json", mu=0.45)
+    assert req["mu"] == 0.45                         # the Solver panel's friction goes along
     with pytest.raises(refine.RefineError, match="outside the keyframes"):
         refine.warm_request(capture, ACTOR, 31, "c.json", "p.json", "o.json")
     with pytest.raises(refine.RefineError, match="no actor 'nobody'"):

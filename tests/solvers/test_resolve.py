@@ -365,3 +365,30 @@ def test_contact_placed_by_the_segment_stays_put_after_a_re_solve():
     p = b.joints_world[i0:i0 + ph.end - ph.start + 1, P[ph.point]]
     assert np.ptp(p[:, 0]) < 2e-3 and np.ptp(p[:, 1]) < 2e-3
     assert b.bone_lengths_m == previous.actors[0].bone_lengths_m
+
+
+def test_re_solve_uses_the_friction_it_is_given(solved, tmp_path):
+    """``--mu`` reaches a re-solve: the segment's forces stay in the narrower cone."""
+    doc, capture, previous = solved
+    keys = _keys(doc)
+    frame = (keys[0] + keys[1]) // 2
+    dragged, _ = _dragged(doc, frame)
+    cap, prev = _files(tmp_path, dragged, previous)
+    out = tmp_path / "mu.json"
+    status = cli.main(["reconstruct", str(cap), "-o", str(out), "--from", str(prev), "--frames",
+                       f"{frame}..{frame}", "--mu", "0.2"], stdout=io.StringIO(), stderr=io.StringIO())
+    assert status == cli.EXIT_OK
+    a = load_result(str(out)).actors[0]
+    lo, hi = a.diagnostics["resolved_frames"]
+    ratios = []
+    for cf in a.contact_forces:
+        f = np.asarray(cf.force, float)
+        fr = np.asarray(cf.frames)
+        m = (fr > lo) & (fr < hi) & np.all(np.isfinite(f), axis=1) & (f[:, 2] > 1.0)
+        ratios += list(np.linalg.norm(f[m, :2], axis=1) / f[m, 2])
+    assert ratios, "no ground contact inside the re-solved segment"
+    # four basis vectors: the pyramid inscribed in the cone reaches mu along its edges
+    assert max(ratios) <= 0.2 * 1.001
+    status = cli.main(["reconstruct", str(cap), "-o", str(out), "--from", str(prev), "--frames",
+                       f"{frame}..{frame}", "--mu", "-1"], stdout=io.StringIO(), stderr=io.StringIO())
+    assert status == cli.EXIT_INVALID

@@ -229,7 +229,8 @@ def prepare_segment(context, clip, actor_name, frame):
         previous_path = os.path.join(folder, "previous.json")
         output = os.path.join(folder, "result.json")
         request, segment = refine.warm_request(capture, actor_name, frame, capture_path,
-                                               previous_path, output)
+                                               previous_path, output,
+                                               mu=context.scene.videomocap.friction_mu)
         # compact JSON: these files are read by the solver only, and a long clip's
         # indented text takes a noticeable part of a re-solve to write
         formats.write_text_atomic(capture_path, json.dumps(capture, separators=(",", ":")))
