@@ -49,7 +49,10 @@ G = 9.81
 # A warm start sits near the optimum: a small initial barrier and bound multipliers
 # from it (measured on a 21-frame CMU segment, no change: 7 iterations against 21
 # with IPOPT's defaults from the same point and 13 from the linear start).
-WARM_IPOPT = {"mu_init": 1e-3, "bound_mult_init_method": "mu-based"}
+# Two settled iterations instead of three end it (measured on the refine benchmark's
+# drag, 21 frames: 10 -> 9 iterations, 0.437 -> 0.387 s in one process, the motion
+# within 3e-4 rad of the three-iteration one; one iteration: 9e-4 rad, 0.368 s).
+WARM_IPOPT = {"mu_init": 1e-3, "bound_mult_init_method": "mu-based", "acceptable_iter": 2}
 # Single-frame key-pose fit: pixel noise, pull to the previous pose (rad, m), and
 # how firmly a ground contact keeps its place (m).
 _FIT_NOISE_PX = 2.0
