@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 __all__ = ["Step", "SolverJob", "JobError", "extension_root", "python_executable",
            "solver_environment", "parse_line", "run_blocking", "active_job", "start_job",
-           "SolverServer", "ServerJob", "solver_server", "stop_solver_server",
+           "SolverServer", "ServerJob", "solver_server", "stop_solver_server", "kill_process_group",
            "PENDING", "RUNNING", "SUCCEEDED", "FAILED", "CANCELLED"]
 
 PENDING, RUNNING, SUCCEEDED, FAILED, CANCELLED = ("PENDING", "RUNNING", "SUCCEEDED", "FAILED",
@@ -71,6 +71,22 @@ CANCEL_GRACE_S = 3.0
 # Lines of unexpected output (a traceback, an interpreter error) kept to explain a failure.
 _TAIL_LINES = 12
 _ENV_DROP = ("PYTHONHOME", "PYTHONEXECUTABLE", "PYTHONSTARTUP", "PYTHONINSPECT", "PYTHONSAFEPATH")
+
+
+def kill_process_group(proc):
+    """Kill a solver process and the workers it started (its process group on POSIX)."""
+    if proc is None:
+        return
+    if os.name == "posix":
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if proc.poll() is None:
+        try:
+            proc.kill()
+        except OSError:
+            pass
 
 
 class JobError(RuntimeError):
@@ -479,19 +495,7 @@ class SolverJob:
             pass
 
     def _kill(self):
-        proc = self._proc
-        if proc is None:
-            return
-        if os.name == "posix":
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except OSError:
-                pass
-        if proc.poll() is None:
-            try:
-                proc.kill()
-            except OSError:
-                pass
+        kill_process_group(self._proc)
 
     def _reap_group(self):
         # Workers a killed solver left behind share its process group.
@@ -660,16 +664,7 @@ class SolverServer:
         proc = self._proc
         if proc is None:
             return
-        if os.name == "posix":
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except OSError:
-                pass
-        if proc.poll() is None:
-            try:
-                proc.kill()
-            except OSError:
-                pass
+        kill_process_group(proc)
         try:
             proc.wait(timeout=2.0)
         except subprocess.TimeoutExpired:

@@ -169,8 +169,14 @@ def finish_job(operator, context, job, plan):
 
 def run_now(operator, context, kind, clip, actors, **kwargs):
     """Prepare, run (blocking) and apply a job; return the operator result."""
+    return _run_blocking(operator, context,
+                         lambda: solve_apply.prepare(context, kind, clip, actors, **kwargs))
+
+
+def _run_blocking(operator, context, prepare):
+    """Run ``prepare()``'s job to its end in this process and apply it."""
     try:
-        job, plan, log = solve_apply.prepare(context, kind, clip, actors, **kwargs)
+        job, plan, log = prepare()
     except solve_apply.ApplyError as err:
         operator.report({'ERROR'}, str(err))
         return {'CANCELLED'}
@@ -251,20 +257,8 @@ def prepare_segment(context, clip, actor_name, frame):
 
 def run_segment_now(operator, context, clip, actor_name, frame):
     """Prepare, run (blocking) and apply a segment re-solve; return the operator result."""
-    try:
-        job, plan, log = prepare_segment(context, clip, actor_name, frame)
-    except solve_apply.ApplyError as err:
-        operator.report({'ERROR'}, str(err))
-        return {'CANCELLED'}
-    _replay(operator, log)
-    try:
-        jobs.start_job(job)
-    except jobs.JobError as err:
-        job.cleanup()
-        operator.report({'ERROR'}, str(err))
-        return {'CANCELLED'}
-    jobs.run_blocking(job)
-    return finish_job(operator, context, job, plan)
+    return _run_blocking(operator, context,
+                         lambda: prepare_segment(context, clip, actor_name, frame))
 
 
 class _JobOperator:
