@@ -13,7 +13,6 @@ import copy
 import json
 
 import bpy
-import cv2
 import numpy as np
 import pytest
 
@@ -21,6 +20,8 @@ from videomocap.solvers import names
 from videomocap.solvers.scenes import scene as scenes
 from videomocap.videomocap_addon import capture_io, keyframes, overlay_review, solve_apply
 from videomocap.videomocap_addon import conversions as conv
+
+from test_solve_jobs import load_clip  # noqa: E402  (tests/blender is on sys.path)
 
 ACTOR = "athlete"
 
@@ -72,26 +73,6 @@ def expected(jump):
     return out
 
 
-def _load_clip(scene, tmp_path, jump):
-    capture = jump.capture
-    video = capture["video"]
-    path = str(tmp_path / "jump.avi")
-    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), video["fps"],
-                             (video["width"], video["height"]))
-    frame = np.zeros((video["height"], video["width"], 3), np.uint8)
-    for _ in range(video["frame_end"]):
-        writer.write(frame)
-    writer.release()
-    clip = bpy.data.movieclips.load(path)
-    clip.tracking.camera.sensor_width = 36.0
-    scene.active_clip = clip
-    doc = copy.deepcopy(capture)
-    doc["video"]["path"] = path
-    capture_io.import_capture(scene, clip, doc)
-    scene.frame_start, scene.frame_end = 1, video["frame_end"]
-    return clip
-
-
 def _markers(clip):
     return sorted((o.name, t.name, m.frame, round(m.co[0], 7), round(m.co[1], 7), m.mute,
                    m.is_keyed)
@@ -127,7 +108,7 @@ def _check_review(clip, arm, expected):
 
 def test_imported_with_its_clip_active(addon, empty_scene, tmp_path, jump, result_file,
                                        expected):
-    clip = _load_clip(empty_scene, tmp_path, jump)
+    clip = load_clip(empty_scene, tmp_path, jump)
     before = _markers(clip)
     assert bpy.ops.videomocap.import_result(filepath=result_file) == {'FINISHED'}
     arm = solve_apply.result_armature(ACTOR)
@@ -148,7 +129,7 @@ def test_imported_before_the_clip_is_scored_when_the_clip_comes(addon, empty_sce
     assert rev is not None and rev.errors is None  # nothing to score against yet
     stored_result = arm[solve_apply.RESULT_PROP]
 
-    clip = _load_clip(scene, tmp_path, jump)
+    clip = load_clip(scene, tmp_path, jump)
     assert overlay_review.pending_reviews(clip) == [arm]
     # before it is scored, the worst frame is unknown
     with pytest.raises(RuntimeError, match="no frame of the result has a 2D marker"):
@@ -169,7 +150,7 @@ def test_a_clip_without_that_actor_leaves_the_result_unscored(addon, empty_scene
     arm = solve_apply.result_armature(ACTOR)
     other = copy.deepcopy(jump)
     other.capture["actors"][0]["name"] = "someone else"
-    clip = _load_clip(scene, tmp_path, other)
+    clip = load_clip(scene, tmp_path, other)
     assert overlay_review.pending_reviews(clip) == []
     assert overlay_review.review_geometry(scene, clip) == []  # nothing drawn for that clip
     assert solve_apply.review(arm).errors is None
@@ -180,7 +161,7 @@ def test_markers_on_other_frames_score_nothing_and_are_not_retried(addon, empty_
     scene = empty_scene
     assert bpy.ops.videomocap.import_result(filepath=result_file) == {'FINISHED'}
     arm = solve_apply.result_armature(ACTOR)
-    clip = _load_clip(scene, tmp_path, jump)
+    clip = load_clip(scene, tmp_path, jump)
     obj = capture_io.tracking_object(clip, ACTOR)
     for track in obj.tracks:  # every marker disabled: nothing observed
         for m in track.markers:

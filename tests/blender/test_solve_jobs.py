@@ -49,9 +49,9 @@ def jump():
     return scenes.make_scene("jump", "static_known", render=False, track_noise_px=0.5, seed=1)
 
 
-@pytest.fixture
-def clip(addon, empty_scene, tmp_path, jump):
-    capture = jump.capture
+def load_clip(scene, tmp_path, scene_data):
+    """A clip of a black video the size of ``scene_data``'s capture, annotated with it."""
+    capture = scene_data.capture
     video = capture["video"]
     path = str(tmp_path / "jump.avi")
     writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), video["fps"],
@@ -62,12 +62,17 @@ def clip(addon, empty_scene, tmp_path, jump):
     writer.release()
     clip = bpy.data.movieclips.load(path)
     clip.tracking.camera.sensor_width = 36.0
-    empty_scene.active_clip = clip
+    scene.active_clip = clip
     doc = copy.deepcopy(capture)
     doc["video"]["path"] = path
-    capture_io.import_capture(empty_scene, clip, doc)
-    empty_scene.frame_start, empty_scene.frame_end = 1, video["frame_end"]
+    capture_io.import_capture(scene, clip, doc)
+    scene.frame_start, scene.frame_end = 1, video["frame_end"]
     return clip
+
+
+@pytest.fixture
+def clip(addon, empty_scene, tmp_path, jump):
+    return load_clip(empty_scene, tmp_path, jump)
 
 
 def snapshot(scene):

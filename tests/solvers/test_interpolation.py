@@ -8,7 +8,6 @@ No test is timed (speed figures: ``benchmarks/interpolation.py``).
 
 import copy
 import io
-import os
 import threading
 
 import numpy as np
@@ -23,16 +22,7 @@ P = names.POINT_INDEX
 G = 9.81
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _function_cache(tmp_path_factory):
-    # the built casadi Functions are cached on disk: keep them out of the home folder
-    old = os.environ.get("VIDEOMOCAP_CACHE_DIR")
-    os.environ["VIDEOMOCAP_CACHE_DIR"] = str(tmp_path_factory.mktemp("casadi"))
-    yield
-    if old is None:
-        os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
-    else:
-        os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+pytestmark = pytest.mark.usefixtures("private_function_cache")
 
 
 def make_scene(motion="jump", keyframes=4, fps=15.0, noise=1.0, seed=0):

@@ -22,16 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 P = names.POINT_INDEX
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _function_cache(tmp_path_factory):
-    # the built casadi Functions are cached on disk: keep them out of the home folder
-    old = os.environ.get("VIDEOMOCAP_CACHE_DIR")
-    os.environ["VIDEOMOCAP_CACHE_DIR"] = str(tmp_path_factory.mktemp("casadi"))
-    yield
-    if old is None:
-        os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
-    else:
-        os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+pytestmark = pytest.mark.usefixtures("private_function_cache")
 
 
 def swing_problem(offsets, frames=21, noise=1.0, azimuth_deg=30.0):

@@ -5,7 +5,6 @@ tracking noise, true key poses); a key pose is spoiled on purpose to see the pri
 way to the images and physics.
 """
 
-import os
 
 import numpy as np
 import pytest
@@ -15,15 +14,7 @@ from solvers.log import Log
 from test_interpolation import G, make_scene, solve  # noqa: E402  (tests/solvers is on sys.path)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _function_cache(tmp_path_factory):
-    old = os.environ.get("VIDEOMOCAP_CACHE_DIR")
-    os.environ["VIDEOMOCAP_CACHE_DIR"] = str(tmp_path_factory.mktemp("casadi"))
-    yield
-    if old is None:
-        os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
-    else:
-        os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+pytestmark = pytest.mark.usefixtures("private_function_cache")
 
 
 def _depth_direction(capture, kr, frame, root):
