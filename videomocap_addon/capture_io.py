@@ -258,13 +258,16 @@ def _plan_import(clip, doc, log):
 def _import_actor(clip, actor, markers):
     obj = tracking_object(clip, actor["name"]) or clip.tracking.objects.new(actor["name"])
     tracks = {t.name: t for t in obj.tracks}
+    # the tracker's confidences of the imported "track" observations replace the old ones
+    marker_weights.replace_weights(clip, actor["name"], {
+        point: {f: w for f, (_, keyed, w) in markers.get(point, {}).items() if not keyed}
+        for point in names.POINTS})
     for point in names.POINTS:
         frames = markers.get(point)
         track = tracks.get(point)
         if not frames:
             for m in (track.markers if track else ()):
                 m.mute = True
-            marker_weights.replace_weights(clip, actor["name"], point, {})
             continue
         if track is None:
             track = obj.tracks.new(name=point, frame=min(frames))
@@ -273,8 +276,6 @@ def _import_actor(clip, actor, markers):
             m = track.markers.insert_frame(frame, co=(x - ox, y - oy))
             m.mute = False
             m.is_keyed = keyed
-        marker_weights.replace_weights(clip, actor["name"], point,
-                                       {f: w for f, (_, keyed, w) in frames.items() if not keyed})
         for frame in [m.frame for m in track.markers if m.frame not in frames]:
             track.markers.delete_frame(frame)
     _write_actor_properties(clip, actor)

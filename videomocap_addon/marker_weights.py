@@ -14,55 +14,42 @@ No bpy import: works on any ID-like mapping.
 
 PROP = "videomocap_marker_weights"
 
-__all__ = ["PROP", "weights_of", "replace_weights", "clear_actor"]
+__all__ = ["PROP", "weights_of", "replace_weights"]
 
 
 def weights_of(clip, actor, point):
     """``{frame: weight}`` stored for one actor's point (empty when none)."""
-    store = clip.get(PROP)
-    if store is None:
-        return {}
-    per_actor = store.get(actor)
-    if per_actor is None:
-        return {}
-    per_point = per_actor.get(point)
+    per_point = (clip.get(PROP) or {}).get(actor, {}).get(point)
     if per_point is None:
         return {}
     return {int(f): float(w) for f, w in per_point.items()}
 
 
-def replace_weights(clip, actor, point, weights, frames=None):
-    """Set the weights of one actor's point.
+def replace_weights(clip, actor, weights, frames=None):
+    """Set the weights of some of an actor's points, in one write of the property.
 
     Parameters
     ----------
-    weights : dict of int to float
-        New weights; entries of 1 are not stored (the default).
+    weights : dict of str to dict of int to float
+        ``{point: {frame: weight}}``: the points whose weights are replaced (other
+        points keep theirs); entries of 1 are not stored (the default).
     frames : iterable of int, optional
-        Frames whose old entries are dropped first; None drops them all.
+        For those points, only old entries at these frames are dropped first;
+        None drops all of them.
     """
-    old = weights_of(clip, actor, point)
-    if frames is None:
-        old = {}
-    else:
-        drop = set(int(f) for f in frames)
-        old = {f: w for f, w in old.items() if f not in drop}
-    old.update({int(f): float(w) for f, w in weights.items() if float(w) != 1.0})
-    store = {k: dict(v) for k, v in (clip.get(PROP) or {}).items()}
-    per_actor = {k: dict(v) for k, v in store.get(actor, {}).items()}
-    if old:
-        per_actor[point] = {str(f): w for f, w in sorted(old.items())}
-    else:
-        per_actor.pop(point, None)
+    drop = None if frames is None else set(int(f) for f in frames)
+    store = {a: {p: dict(v) for p, v in pts.items()} for a, pts in (clip.get(PROP) or {}).items()}
+    per_actor = store.get(actor, {})
+    for point, new in weights.items():
+        old = {} if drop is None else {f: w for f, w in per_actor.get(point, {}).items()
+                                      if int(f) not in drop}
+        old.update({str(int(f)): float(w) for f, w in new.items() if float(w) != 1.0})
+        if old:
+            per_actor[point] = dict(sorted(old.items(), key=lambda kv: int(kv[0])))
+        else:
+            per_actor.pop(point, None)
     if per_actor:
         store[actor] = per_actor
     else:
         store.pop(actor, None)
     clip[PROP] = store
-
-
-def clear_actor(clip, actor):
-    """Forget every stored weight of an actor."""
-    store = {k: dict(v) for k, v in (clip.get(PROP) or {}).items()}
-    if store.pop(actor, None) is not None:
-        clip[PROP] = store

@@ -583,6 +583,10 @@ def merge_tracked(clip, tracked, track_points):
         for o, c in zip(rows, co):
             by_point.setdefault(o["point"], {})[int(o["frame"])] = c
             weights.setdefault(o["point"], {})[int(o["frame"])] = float(o.get("weight", 1.0))
+        # the tracker's confidence of each written marker (Interpolate reads it back)
+        marker_weights.replace_weights(clip, actor["name"],
+                                       {p: weights.get(p, {}) for p in points},
+                                       frames=range(first, last + 1))
         n = 0
         for point in names.POINTS:
             if point not in points:
@@ -598,9 +602,6 @@ def merge_tracked(clip, tracked, track_points):
                      if not m.is_keyed and first <= m.frame <= last and m.frame not in new]
             for frame in stale:
                 track.markers.delete_frame(frame)
-            # the tracker's confidence of each written marker (Interpolate reads it back)
-            marker_weights.replace_weights(clip, actor["name"], point, weights.get(point, {}),
-                                           frames=range(first, last + 1))
             ox, oy = track.offset
             for frame, (x, y) in sorted(new.items()):
                 old = track.markers.find_frame(frame, exact=True)
