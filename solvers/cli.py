@@ -366,9 +366,12 @@ def _cmd_resolve(args, out, runner, capture):
     except ValueError as e:
         raise _Exit(EXIT_INVALID, f"--frames: {e}") from None
     refit = _parse_keys(args.refit_keys)
+    settings = _physics_settings(args)
+    if "key_poses" in settings:
+        raise _Exit(EXIT_INVALID, "--key-poses: cannot be combined with --from (a re-solve holds the "
+                                  "previous result's key poses)")
     previous = _load(args.previous, "result")
-    mu = _physics_settings(args).get("mu")
-    result = resolve_document(runner, capture, previous, frames, refit, args.previous, mu=mu)
+    result = resolve_document(runner, capture, previous, frames, refit, args.previous, settings=settings)
     runner.save("interpolation", save_result, args.output, result)
     spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
                       f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)
@@ -377,19 +380,20 @@ def _cmd_resolve(args, out, runner, capture):
     return EXIT_OK
 
 
-def resolve_document(runner, capture, previous, frames, refit, previous_name="--from", mu=None):
+def resolve_document(runner, capture, previous, frames, refit, previous_name="--from", settings=None):
     """Run the warm-started interpolation; ``_Exit`` on bad input or failure.
 
-    ``mu``: the ground friction of the physics (None: the default).
+    ``settings``: interpolation settings to change (``{"mu": 0.5}``), as
+    :func:`_physics_settings` returns them; None or ``{}``: the defaults.
     """
     fn = runner.load("interpolation")
 
     def stage(capture, previous, log):
         try:
-            if mu is None:
+            if not settings:
                 return fn(capture, None, log, warm_start=previous, frames=frames, refit_keys=refit)
             from .interpolation.problem import Settings
-            return fn(capture, None, log, Settings(mu=float(mu)), warm_start=previous, frames=frames,
+            return fn(capture, None, log, Settings(**settings), warm_start=previous, frames=frames,
                       refit_keys=refit)
         except ValueError as e:
             field = getattr(e, "field", None)     # stages.py: a re-solve's bad input

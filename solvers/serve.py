@@ -221,7 +221,8 @@ class Server:
         runner.source = capture_path
         cli._check_output(output, capture_path)
         previous = cli._load(previous_path, "result")
-        result = cli.resolve_document(runner, capture, previous, frames, refit, previous_path, mu=mu)
+        result = cli.resolve_document(runner, capture, previous, frames, refit, previous_path,
+                                      settings=None if mu is None else {"mu": float(mu)})
         runner.save("interpolation", save_compact, output, result)
         spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
                           f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)

@@ -30,15 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 P = names.POINT_INDEX
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _function_cache(tmp_path_factory):
-    old = os.environ.get("VIDEOMOCAP_CACHE_DIR")
-    os.environ["VIDEOMOCAP_CACHE_DIR"] = str(tmp_path_factory.mktemp("casadi"))
-    yield
-    if old is None:
-        os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
-    else:
-        os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+pytestmark = pytest.mark.usefixtures("private_function_cache")
 
 
 @pytest.fixture(scope="module")
@@ -240,6 +232,7 @@ def test_command_line_re_solve(solved, tmp_path):
                         (["--from", str(prev)], "--frames"),
                         (["--frames", "3..9"], "--frames"),
                         (["--from", str(prev), "--frames", "3..9", "--stage", "keyframes"], "--stage"),
+                        (["--from", str(prev), "--frames", "3..9", "--key-poses", "soft"], "--key-poses"),
                         (["--from", str(tmp_path / "missing.json"), "--frames", "3..9"], "missing.json"),
                         (["--from", str(cap), "--frames", "3..9"], "capture.json")):
         status, so, err = run(*args)
