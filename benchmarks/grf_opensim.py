@@ -5,7 +5,7 @@ or ``$VIDEOMOCAP_EVALDATA``)::
 
     .venv/bin/python benchmarks/grf_opensim.py [--trial walk|run|all] [--quick]
         [--fps 60] [--camera known|unknown] [--seed 0] [--out DIR]
-        [--key-poses hard|soft] [--force-rate W]
+        [--key-poses hard|refit|soft] [--force-rate W] [--set NAME=VALUE]
 
 For each trial (Gait2354 walking, Rajagopal running; ``solvers.scenes.opensim``):
 
@@ -335,10 +335,13 @@ def main(argv=None):
                    help="static camera with known pose and focal length, or neither (paper §4.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write each capture and result here")
-    p.add_argument("--key-poses", choices=("soft", "hard"), default=None,
-                   help="the interpolation's Settings.key_poses (default: the Settings default, hard)")
+    p.add_argument("--key-poses", choices=("hard", "refit", "soft"), default=None,
+                   help="the interpolation's Settings.key_poses (default: the Settings default, auto: "
+                        "refit for the keyframe stage's key poses)")
     p.add_argument("--force-rate", type=float, default=None,
                    help="the interpolation's Settings.force_rate_weight (default: the Settings default, 0)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="any other Settings field of the interpolation (a number), e.g. accel_weight=24000")
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
         print(f"error: {EVALDATA}/opensim not found; set VIDEOMOCAP_EVALDATA to the evaldata folder",
@@ -351,6 +354,13 @@ def main(argv=None):
         settings["key_poses"] = args.key_poses
     if args.force_rate is not None:
         settings["force_rate_weight"] = args.force_rate
+    for item in args.set:
+        name, _, value = item.partition("=")
+        try:
+            settings[name] = float(value)
+        except ValueError:
+            print(f"error: --set {item}: expected NAME=NUMBER", file=sys.stderr)
+            return 2
     rows = []
     for trial in (("walk", "run") if args.trial == "all" else (args.trial,)):
         loader, full, quick = TRIALS[trial]

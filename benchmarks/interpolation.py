@@ -4,7 +4,7 @@ Run from the repository root (the data live in ``../shared/evaldata`` or
 ``$VIDEOMOCAP_EVALDATA``)::
 
     .venv/bin/python benchmarks/interpolation.py [--quick] [--motions cmu,jump,run,walk]
-        [--no-speed] [--repeat 3]
+        [--no-speed] [--repeat 3] [--key-poses auto|hard|refit|soft] [--force-rate W]
 
 Accuracy (table 1).  Each motion (CMU 01_01 jumps; DeepMimic jump, run, walk)
 is made exactly representable by the skeleton (``Motion.rigidified``),
@@ -122,7 +122,7 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             "status": status}
 
 
-def run_motion(name, quick):
+def run_motion(name, quick, overrides=None):
     motion = load(name, quick)
     capture, truth, kr = scene(motion)
     keys = np.array(capture.actors[0].keyframes)
@@ -131,9 +131,10 @@ def run_motion(name, quick):
     rows = {}
     q_lin = linear_interpolation(keys, truth.q[keys - 1], frames)
     rows["linear"] = metrics(q_lin, truth, truth.lengths, mass, truth.sole_heights, capture, 0.0, "-")
-    for label, settings, physics in (("no image", pr.Settings(image_weight=0.0), True),
-                                     ("no physics", pr.Settings(), False),
-                                     ("full", pr.Settings(), True)):
+    over = dict(overrides or {})
+    for label, settings, physics in (("no image", pr.Settings(image_weight=0.0, **over), True),
+                                     ("no physics", pr.Settings(**over), False),
+                                     ("full", pr.Settings(**over), True)):
         t0 = time.perf_counter()
         res = interpolate(capture, kr, Log(), settings, physics=physics)
         T = time.perf_counter() - t0
@@ -231,13 +232,22 @@ def main(argv=None):
     ap.add_argument("--motions", default="cmu,jump,run,walk")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--key-poses", choices=("auto", "hard", "refit", "soft"), default=None,
+                    help="table 1's Settings.key_poses (default: the Settings default)")
+    ap.add_argument("--force-rate", type=float, default=None,
+                    help="table 1's Settings.force_rate_weight (default: the Settings default)")
     args = ap.parse_args(argv)
+    overrides = {}
+    if args.key_poses is not None:
+        overrides["key_poses"] = args.key_poses
+    if args.force_rate is not None:
+        overrides["force_rate_weight"] = args.force_rate
     if not evaldata().is_dir():
         print(f"evaldata not found at {evaldata()}; set VIDEOMOCAP_EVALDATA")
         return 2
     results = {}
     for name in args.motions.split(","):
-        results[name] = run_motion(name, args.quick)
+        results[name] = run_motion(name, args.quick, overrides)
     print_table(results)
     if not args.no_speed:
         print()

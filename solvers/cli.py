@@ -116,14 +116,18 @@ def build_parser():
                    help="keyframes: key poses only; all (default): keyframes and interpolation")
     r.add_argument("--mu", type=float, default=None, metavar="MU",
                    help="ground friction coefficient of the physics (default 0.8)")
-    r.add_argument("--key-poses", choices=("hard", "soft"), default=None,
-                   help="hard (default): the keyframe stage's key poses are held exactly and the "
-                        "segments between them solved apart, in parallel; soft: the key poses are "
-                        "solved with the whole motion in one program, around the keyframe stage's "
-                        "estimate (better forces from estimated key poses, several times slower)")
+    r.add_argument("--key-poses", choices=("auto", "hard", "refit", "soft"), default=None,
+                   help="auto (default): refit when the keyframe result gives its key poses' "
+                        "uncertainty (the keyframe stage does for points placed by hand), else hard; "
+                        "hard: the key poses are held exactly and the segments between them solved "
+                        "apart, in parallel; refit: each segment first solved with its key poses as "
+                        "priors, each key pose then moved to the mean of its segments' and held "
+                        "(better forces and contacts from estimated key poses, about twice the time); "
+                        "soft: the key poses solved with the whole motion in one program (slowest)")
     r.add_argument("--force-rate", type=float, default=None, metavar="W",
                    help="weight of the penalty on how fast the total contact force changes (default "
-                        "0; 15 smooths the spikes at heel strikes, and also real landings)")
+                        "0; 15 smooths the spikes at heel strikes and lifts; not across a landing "
+                        "from flight or a take-off)")
     r.add_argument("--from", dest="previous", metavar="PREVIOUS.json", default=None,
                    help="re-solve from this previous result (of the same capture, with physics): "
                         "its bone lengths, camera and key poses are held, only the segments "

@@ -205,8 +205,10 @@ def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=No
 def _physics_args(settings):
     """Command-line options of the physics stage from the scene's Solver settings."""
     args = ["--mu", f"{float(settings.friction_mu):g}"] if settings.friction_mu > 0 else []
-    if settings.physics_mode == 'REFINED':
-        args += ["--key-poses", "soft", "--force-rate", "15"]
+    if settings.physics_mode == 'HELD':
+        args += ["--key-poses", "hard"]
+    elif settings.physics_mode == 'REFINED':
+        args += ["--key-poses", "refit", "--force-rate", "15"]
     return args
 
 

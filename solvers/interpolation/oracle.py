@@ -92,6 +92,8 @@ def _window_mask(mask_z, lay, n_rows):
     return np.concatenate([ctrl, forces], axis=2) & (lay.win_x >= 0)[:, None, :]
 
 
+LANDING_IMPACT_S = 0.1
+
 class Oracle:
     """Everything IPOPT needs about one segment's program.
 
@@ -368,7 +370,18 @@ class Oracle:
                     vals += [sign] * 3
         m = 3 * (n - 1)
         self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m, lay.nx))
-        self.rate_W = self.sp.identity(m, format="csr") * (w / lay.dt)
+        # a landing is an impulse and a take-off ends the push: no rate across a flight's ends
+        # (with the rate there the jumps' landings were spread out and the joint error rose)
+        touching = np.array([(lay.beta_idx[t, :, 0] >= 0).any() or
+                             (len(lay.fixed_points) > 0 and (lay.ffix_idx[t, :, 0] >= 0).any())
+                             for t in range(n)])
+        pair_w = np.where(touching[:-1] == touching[1:], w / lay.dt, 0.0)
+        # the impact of a landing lasts a few frames more (the legs absorb it)
+        free = int(np.ceil(LANDING_IMPACT_S / lay.dt))
+        for t in range(1, n):
+            if touching[t] and not touching[t - 1]:
+                pair_w[t:t + free] = 0.0
+        self.rate_W = self.sp.diags(np.repeat(pair_w, 3), format="csr")
         self.rate_b = np.zeros(m)
 
     def _linear_terms(self):

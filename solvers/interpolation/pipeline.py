@@ -42,6 +42,7 @@ from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
 from .resimulate import resimulate
 from .init import solve_with_start
+from .refit import solve_refit
 from .solve import solve_segments, velocity_jumps
 
 __all__ = ["interpolate", "interpolate_actor"]
@@ -151,7 +152,10 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
         log.info(f"actor {name!r}: {len(unknown)} ground contact phase(s) have no keyframe; their "
                  "places are estimated from the images")
     n_messages = len(log.messages)
-    solutions = solve_with_start(prob, log.sub(0.0, 0.9), physics, solve=solve_segments)
+    if prob.settings.key_poses == "refit":
+        prob, solutions = solve_refit(prob, capture.actor(name), log.sub(0.0, 0.9), physics)
+    else:
+        solutions = solve_with_start(prob, log.sub(0.0, 0.9), physics, solve=solve_segments)
     t_solve = time.perf_counter() - t0 - t_build
     log.progress(0.92, "re-simulating")
     # one BLAS thread: on the shared two-core machine multithreaded OpenBLAS took
@@ -303,7 +307,7 @@ def _slide_and_penetration(prob, X):
         j = _P[ph.point]
         seg = X[prob.index(ph.start):prob.index(ph.end) + 1, j]
         # soft key poses: the place is solved, the key poses' is only where it started
-        held = ph.target is not None and prob.settings.key_poses == "hard"
+        held = ph.target is not None and prob.settings.key_poses != "soft"
         ref = ph.target if held else seg.mean(axis=0)
         slides.extend(np.linalg.norm(seg[:, :2] - np.asarray(ref)[:2], axis=1).tolist())
     for point in names.FOOT_CONTACT_POINTS:
@@ -354,6 +358,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "reprojection_px_mean": round(seg_px, 3),
                           "root_violation": float(sol.stats["root_violation"]),
                           "contact_violation_m": float(sol.stats["contact_violation_m"])})
+        if "refit" in sol.stats:        # its first pass, and how far its start's key pose moved
+            seg_diags[-1]["refit"] = sol.stats["refit"]
     status, message = CONVERGED, ""
     bad = [d for d in seg_diags if d["status"] != CONVERGED]
     if bad:

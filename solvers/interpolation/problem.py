@@ -43,7 +43,7 @@ SOURCES = ("key", "track", "drag")
 FOOT_POINTS = names.FOOT_CONTACT_POINTS          # ankle.L, toe.L, ankle.R, toe.R
 _P = names.POINT_INDEX
 G = 9.81
-
+KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 
 @dataclass(frozen=True)
 class Settings:
@@ -92,26 +92,26 @@ class Settings:
         linear interpolation of the key poses: settles the dofs the images
         and physics leave free (the twist of a straight limb, the neck's
         twist), far below the image term's curvature.
-    key_poses : {"hard", "soft"}
-        ``hard`` (default): each segment between keyframes is its own
-        program, its end poses held exactly.  ``soft``: the key poses are
-        priors, not constraints: the whole clip is one program, every key
-        pose (the first and last included) a set of unknowns shared by the
-        frames on both sides, pulled towards the given pose with the widths
-        below; the keyframe's observations, contacts and dynamics hold there
-        as at any frame, and the velocity is continuous across keyframes.
-        For key poses from the keyframe stage, whose roots sit centimetres
-        off the path the tracks imply (held hard the motion kinks into them:
-        on the OpenSim walk, hard gave a vertical GRF error of 131 % body
-        weight or does not converge, soft 66 %, soft with
-        ``force_rate_weight = 15`` 6.8 %, when it converges: it depends on
-        the key poses).  Not the default: with exact key poses the prior
-        gives way to what the objective prefers (the recordings of
-        ``benchmarks/interpolation.py``: CMU 3.25 -> 6.82 cm, DeepMimic jump
-        2.97 -> 5.34, run 14.63 -> 22.28, walk 5.49 -> 6.99;
-        docs/design/interpolation.md, "Soft key poses").  A soft program that
-        fails is solved again hard, with a warning; the result is a success
-        only when that converges.
+    key_poses : {"auto", "hard", "refit", "soft"}
+        ``hard``: each segment between keyframes is its own program, its end
+        poses held exactly.  ``refit``: the same segments, first solved with
+        their key poses (ends included) as priors of the widths below, each
+        key pose then the mean of what its segments made of it, the
+        segments solved again holding those (``refit.py``; on the OpenSim
+        walk with the keyframe stage's key poses: vertical GRF error 140 ->
+        62 % body weight, 7.5 % with ``force_rate_weight = 15``, 3D error
+        9.0 -> 7.5 cm; about 1.5-3x the time of ``hard``).  ``soft``: the
+        whole clip one program, every key pose a set of unknowns shared by
+        the frames on both sides, pulled towards the given pose with the
+        widths below, the velocity continuous across keyframes (7.0 % with
+        the force rate, one sequential program: several times slower than
+        ``refit``).  A soft program that fails is solved again hard, with a
+        warning; the result is a success only when that converges.
+        ``auto`` (default): ``refit`` when the keyframe result says how
+        uncertain its key poses are (``key_pose_sigma``, written by the
+        keyframe stage for points placed by hand), with those widths;
+        ``hard`` when it does not (exact key poses: with the recordings'
+        true key poses held is best, ``benchmarks/interpolation.py``).
     key_depth_sigma_m : float
         Width (m) of a key pose's root-translation prior along the camera ray
         through the root: what a monocular keyframe stage knows worst.
@@ -187,7 +187,7 @@ class Settings:
     force_rate_weight: float = 0.0
     start: str = "auto"
     contact_breaks: bool = False
-    key_poses: str = "hard"
+    key_poses: str = "auto"
     key_depth_sigma_m: float = 0.03
     key_lateral_px: float = 1.0
     key_angle_sigma_rad: float = 0.03
@@ -206,6 +206,32 @@ class Settings:
     max_flight_s: float = 1.0
     max_contact_height_m: float = 0.06
     max_reprojection_px: float = 15.0
+
+    def for_key_poses(self, key_pose_sigma):
+        """These settings for key poses of uncertainty ``key_pose_sigma``.
+
+        Parameters
+        ----------
+        key_pose_sigma : dict or None
+            The keyframe result's ``key_pose_sigma`` (``{"depth_m", "lateral_px",
+            "angle_rad"}``, all > 0) or None (exact key poses).
+
+        Returns
+        -------
+        Settings
+            ``auto`` decided (``refit`` with uncertain key poses, else
+            ``hard``); the prior widths ``key_*`` those of ``key_pose_sigma``
+            when given (the keyframe stage knows its key poses best), else
+            unchanged.
+        """
+        out = self
+        if key_pose_sigma is not None:
+            out = replace(out, key_depth_sigma_m=key_pose_sigma["depth_m"],
+                          key_lateral_px=key_pose_sigma["lateral_px"],
+                          key_angle_sigma_rad=key_pose_sigma["angle_rad"])
+        if out.key_poses == "auto":
+            out = replace(out, key_poses="hard" if key_pose_sigma is None else "refit")
+        return out
 
     def validate(self):
         """Raise ValueError naming the first bad setting."""
@@ -230,8 +256,9 @@ class Settings:
             raise ValueError(f"settings.continuity: expected velocity or position, got {self.continuity!r}")
         if self.start not in ("auto", "propagated", "linear"):
             raise ValueError(f"settings.start: expected auto, propagated or linear, got {self.start!r}")
-        if self.key_poses not in ("soft", "hard"):
-            raise ValueError(f"settings.key_poses: expected soft or hard, got {self.key_poses!r}")
+        if self.key_poses not in KEY_POSE_MODES:
+            raise ValueError(f"settings.key_poses: expected one of {', '.join(KEY_POSE_MODES)}, "
+                             f"got {self.key_poses!r}")
         if self.hessian not in ("gauss-newton", "limited-memory"):
             raise ValueError(f"settings.hessian: expected gauss-newton or limited-memory, got {self.hessian!r}")
         unknown = set(self.source_weights) - set(SOURCES)
@@ -395,6 +422,9 @@ class ActorProblem:
     flights: list
     settings: Settings
     warnings: list = field(default_factory=list)
+    # refit's first pass (``refit.solve_refit``): the segments between keyframes as
+    # with hard key poses, each with its key poses (ends included) as priors
+    soft_segments: bool = False
 
     @property
     def dt(self):
@@ -459,7 +489,7 @@ class ActorProblem:
                     out.append(replace(ph, start=s, end=e))
             return out
 
-        soft = self.settings.key_poses == "soft"
+        soft = self.settings.key_poses == "soft" or self.soft_segments
         prior = [(int(self.key_frames[k]) - a, self.key_q[k].copy(), self.key_information(k))
                  for k in range(ka, kb + 1)] if soft else []
         return Segment(index, self.frames[ia:ib].copy(), self.key_q[ka].copy(), self.key_q[kb].copy(),
@@ -509,6 +539,29 @@ def _key_poses(actor, kr, capture_actor):
     if not np.all(np.isfinite(q)):
         raise SolveError(f"actor {actor!r}: the keyframe result has non-finite dof values")
     return np.array(keys, np.int64), q
+
+
+def key_pose_sigma(kr, actor):
+    """The keyframe result actor's ``key_pose_sigma`` checked, or None when absent.
+
+    Raises
+    ------
+    SolveError
+        Present but not three positive widths.
+    """
+    raw = kr.extra.get("key_pose_sigma") if isinstance(kr.extra, dict) else None
+    if raw is None:
+        return None
+    keys = ("depth_m", "lateral_px", "angle_rad")
+    try:
+        out = {k: float(raw[k]) for k in keys}
+    except (KeyError, TypeError, ValueError):
+        raise SolveError(f"actor {actor!r}: the keyframe result's key_pose_sigma must hold numbers "
+                         f"{', '.join(keys)}; got {raw!r}") from None
+    if not all(np.isfinite(v) and v > 0 for v in out.values()):
+        raise SolveError(f"actor {actor!r}: the keyframe result's key_pose_sigma widths must be > 0; "
+                         f"got {raw!r} (leave the field out for exact key poses)")
+    return out
 
 
 def _lengths(kr, actor):
@@ -725,6 +778,7 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     except KeyError:
         raise SolveError(f"the keyframe result has no actor {actor_name!r}; run the keyframe stage") from None
     key_frames, key_q = _key_poses(actor_name, kr, actor)
+    settings = settings.for_key_poses(key_pose_sigma(kr, actor_name))
     lengths = _lengths(kr, actor_name)
     frames = np.arange(int(key_frames[0]), int(key_frames[-1]) + 1, dtype=np.int64)
     if len(frames) < 2:
@@ -742,6 +796,33 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
                         distance, flights, settings, warnings)
+
+
+def with_key_poses(prob, capture_actor, key_q):
+    """``prob`` with other key poses: the contact places they fix are recomputed.
+
+    Parameters
+    ----------
+    prob : ActorProblem
+    capture_actor : formats.Actor
+        The capture's actor (its contacts).
+    key_q : ndarray (K, 37)
+        One pose per ``prob.key_frames``.
+
+    Raises
+    ------
+    ProblemError
+        The new key poses put a ground contact off the floor or move a
+        stationary contact (as :func:`build_problem`).
+    """
+    key_q = np.asarray(key_q, float)
+    if key_q.shape != prob.key_q.shape or not np.all(np.isfinite(key_q)):
+        raise ValueError(f"key_q: expected finite poses of shape {prob.key_q.shape}, got {key_q.shape}")
+    warnings = list(prob.warnings)
+    ground, fixed, distance = _contacts(capture_actor, prob.frames, prob.key_frames, key_q, prob.lengths,
+                                        prob.sole, prob.settings, warnings)
+    return replace(prob, key_q=key_q, ground=ground, fixed=fixed, distance=distance, warnings=warnings,
+                   soft_segments=False)
 
 
 def dof_groups():

@@ -27,9 +27,36 @@ def _quaternions_wxyz(q, lengths):
     return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
 
 
-def solution_to_actor_result(actor, sol):
-    """The :class:`ActorResult` of one actor's :class:`~.solve.KeyframeSolution`."""
+# How well the key poses are known at 2 px annotations (one standard deviation), measured
+# by benchmarks/keyframes.py (sigma 2 px, 8 keyframes): each key pose's offset along the
+# camera ray after the solve is 2.6-4.1 cm; the angles are 4-10 degrees off
+# (docs/design/keyframes.md, "Where the error is").  Scaled with the annotation precision.
+KEY_POSE_SIGMA_AT_2PX = {"depth_m": 0.03, "lateral_px": 1.0, "angle_rad": 0.03}
+
+
+def key_pose_sigma(annotation_sigma_px):
+    """The result's ``key_pose_sigma`` for annotations good to ``annotation_sigma_px``.
+
+    None for exact points (0 px): their key poses are exact (the exact-recovery
+    tests), and the interpolation then holds them.
+    """
+    s = float(annotation_sigma_px)
+    if not s > 0:
+        return None
+    return {k: v * s / 2.0 for k, v in KEY_POSE_SIGMA_AT_2PX.items()}
+
+
+def solution_to_actor_result(actor, sol, annotation_sigma_px=None):
+    """The :class:`ActorResult` of one actor's :class:`~.solve.KeyframeSolution`.
+
+    ``annotation_sigma_px``: the precision the solve assumed; when > 0 the
+    result says how uncertain its key poses are (``key_pose_sigma``).
+    """
     diag = dict(sol.diagnostics)
+    extra = {"sole_heights_m": {"ankle": float(sol.soles[0]), "toe": float(sol.soles[1])}}
+    sigma = None if annotation_sigma_px is None else key_pose_sigma(annotation_sigma_px)
+    if sigma is not None:
+        extra["key_pose_sigma"] = sigma
     return ActorResult(
         name=actor.name,
         frames=sol.frames,
@@ -41,7 +68,7 @@ def solution_to_actor_result(actor, sol):
         dof_names=list(DOF_NAMES),
         dof_values=sol.q,
         diagnostics=diag,
-        extra={"sole_heights_m": {"ankle": float(sol.soles[0]), "toe": float(sol.soles[1])}})
+        extra=extra)
 
 
 def _result_camera(capture, sol):
@@ -96,7 +123,7 @@ def solve_keyframes(capture, log):
             sub.warning(f"{actor.name}: {text}")
         if sol.diagnostics["status"] != "converged":
             raise SolveError(f"{actor.name}: {sol.diagnostics['message']}")
-        actors.append(solution_to_actor_result(actor, sol))
+        actors.append(solution_to_actor_result(actor, sol, problem.annotation_sigma_px))
         if result_camera is None:
             result_camera = _result_camera(capture, sol)
             if capture.camera.extrinsics is None or capture.camera.focal_px is None:

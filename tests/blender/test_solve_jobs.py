@@ -766,16 +766,20 @@ def test_solver_settings_reach_the_physics_command(clip):
     finally:
         job.cleanup()
     settings.friction_mu = 0.5
-    settings.physics_mode = 'REFINED'
-    for kind in ("INTERPOLATE", "ALL"):
-        job, plan, _ = solve_apply.prepare(context, kind, clip, [ACTOR])
-        try:
-            args = job.steps[-1].args
-            assert args[args.index("--mu") + 1] == "0.5"
-            assert args[args.index("--key-poses") + 1] == "soft"
-            assert float(args[args.index("--force-rate") + 1]) > 0
-        finally:
-            job.cleanup()
+    for mode, key_poses, rate in (('HELD', "hard", None), ('REFINED', "refit", 15.0)):
+        settings.physics_mode = mode
+        for kind in ("INTERPOLATE", "ALL"):
+            job, plan, _ = solve_apply.prepare(context, kind, clip, [ACTOR])
+            try:
+                args = job.steps[-1].args
+                assert args[args.index("--mu") + 1] == "0.5"
+                assert args[args.index("--key-poses") + 1] == key_poses
+                if rate is None:
+                    assert "--force-rate" not in args
+                else:
+                    assert float(args[args.index("--force-rate") + 1]) == rate
+            finally:
+                job.cleanup()
     settings.use_physics = False                     # key poses only: no physics options
     job, plan, _ = solve_apply.prepare(context, "ALL", clip, [ACTOR])
     try:

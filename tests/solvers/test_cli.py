@@ -415,6 +415,9 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
     assert status == 0, err
     s = seen[-1]
     assert (s.mu, s.key_poses, s.force_rate_weight) == (0.4, "soft", 15.0)
+    for mode in ("auto", "hard", "refit"):
+        status, _, err = main("reconstruct", capture_file, "-o", out, "--key-poses", mode, registry=registry)
+        assert status == 0 and seen[-1].key_poses == mode, err
     for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate")):
         status, _, err = main("reconstruct", capture_file, "-o", out, *bad, registry=registry)
         assert status == 2 and assert_one_line(err).count(name) == 1, err

@@ -1,0 +1,143 @@
+"""Key poses refitted by the segments around them (``Settings.key_poses == "refit"``).
+
+Key poses from the keyframe stage sit centimetres off the path the tracked
+frames imply (mostly along the camera ray), and held exactly the motion kinks
+into every keyframe: on the OpenSim walk that is most of a vertical ground
+force error of 140 % body weight (docs/design/opensim-benchmark.md).  The
+whole-clip program with soft key poses (``"soft"``) removes the kinks but is
+one sequential program, several times slower.  Refit keeps the segments
+apart:
+
+1. every segment between consecutive keyframes is solved on its own (in
+   parallel), its key poses, ends included, priors around the estimates
+   (``ActorProblem.soft_segments``, the widths of ``Settings.key_*``), so
+   each end moves to where its own frames and physics put it;
+2. each key pose becomes the mean of the poses its segments gave it;
+3. the segments are solved again holding those key poses, from step 1's
+   motion: the motion is continuous at the keyframes and meets the
+   contacts there, as with held key poses.
+
+A segment of step 1 that did not converge gives its ends no vote; a key pose
+no segment moved stays as estimated.  When the refitted key poses contradict
+a contact (``problem.with_key_poses`` raises), the estimates are held
+instead, with a warning.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+
+from .init import solve_with_start
+from .problem import ProblemError, with_key_poses
+from .solve import solve_segments
+
+__all__ = ["solve_refit", "consensus_key_poses"]
+
+FIRST_PASS_MAX_ITER = 40
+VOTING = ("converged", "not_converged")
+
+
+def consensus_key_poses(prob, solutions):
+    """Mean pose at every keyframe over the converged solutions that contain it.
+
+    Parameters
+    ----------
+    prob : ActorProblem
+    solutions : list of SegmentSolution
+
+    Returns
+    -------
+    key_q : ndarray (K, 37)
+        ``prob.key_q`` where no converged solution covers a keyframe.
+    votes : ndarray of int (K,)
+        How many solutions each key pose was averaged over.
+    """
+    key_q = prob.key_q.copy()
+    votes = np.zeros(len(prob.key_frames), np.int64)
+    sums = np.zeros_like(key_q)
+    for sol in solutions:
+        if sol.status not in VOTING:
+            continue
+        first = int(sol.frames[0])
+        for k, f in enumerate(prob.key_frames):
+            i = int(f) - first
+            if 0 <= i < len(sol.frames):
+                sums[k] += sol.q[i]
+                votes[k] += 1
+    moved = votes > 0
+    key_q[moved] = sums[moved] / votes[moved, None]
+    return key_q, votes
+
+
+def _motion(prob, solutions, key_q):
+    """Step 1's motion over all frames, the key poses at the keyframes (a starting motion)."""
+    q = np.empty((prob.n_frames, prob.key_q.shape[1]))
+    covered = np.zeros(prob.n_frames, bool)
+    for sol in solutions:
+        a = prob.index(sol.frames[0])
+        q[a:a + len(sol.frames)] = sol.q
+        covered[a:a + len(sol.frames)] = True
+    if not covered.all():
+        return None
+    for k, f in enumerate(prob.key_frames):
+        q[prob.index(f)] = key_q[k]
+    return q
+
+
+def solve_refit(prob, capture_actor, log, physics=True):
+    """Solve ``prob`` with key poses refitted by their segments (see the module).
+
+    Parameters
+    ----------
+    prob : ActorProblem
+        Its key poses are the estimates.
+    capture_actor : formats.Actor
+        The capture's actor (its contacts, to place them at the new key poses).
+    log : Log
+    physics : bool
+
+    Returns
+    -------
+    prob : ActorProblem
+        The problem the motion was solved with (the refitted key poses, held).
+    solutions : list of SegmentSolution
+        Its segments; ``stats["refit"]`` holds step 1's status, iterations and
+        time and how far the key pose at the segment's start moved (m, rad).
+
+    Raises
+    ------
+    Cancelled
+        The user cancelled.
+    """
+    # no velocity pass in step 1: its ends are about to move
+    loose = replace(prob, soft_segments=True, settings=replace(
+        prob.settings, continuity="position", max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER)))
+    first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
+    key_q, votes = consensus_key_poses(prob, first)
+    try:
+        held = with_key_poses(prob, capture_actor, key_q)
+    except ProblemError as e:
+        log.warning(f"actor {prob.name!r}: the key poses refitted by their segments contradict a contact "
+                    f"({e}); the key poses were held as estimated")
+        return prob, solve_with_start(prob, log.sub(0.5, 1.0), physics, solve=solve_segments)
+    q0 = _motion(prob, first, key_q)
+    # positions only meet at the keyframes: holding the consensus velocity there too made
+    # the procedural jump of tests/solvers/test_refit.py 4.9 -> 8.1 cm worse (the two
+    # segments' end velocities differ by up to 10 rad/s; their mean suits neither)
+    final = None if q0 is None else solve_segments(held, log.sub(0.5, 1.0), physics=physics, q_init=q0)
+    if final is None or any(s.status != "converged" for s in final):
+        # the refitted start can be a poor one where step 1 failed: the usual starts
+        final = solve_with_start(held, log.sub(0.5, 1.0), physics, solve=solve_segments)
+    moved = key_q - prob.key_q
+    by_start = {int(s.frames[0]): s for s in first}
+    for s in final:
+        k = int(np.searchsorted(prob.key_frames, int(s.frames[0])))
+        one = by_start.get(int(s.frames[0]))
+        s.stats["refit"] = {
+            "first_pass": None if one is None else {"status": one.status, "iterations": one.iterations,
+                                                    "seconds": round(one.seconds, 3)},
+            "votes": int(votes[k]),
+            "root_moved_m": float(np.linalg.norm(moved[k, :3])),
+            "angles_moved_rad_max": float(np.max(np.abs(moved[k, 3:]))),
+        }
+    return held, final
