@@ -15,8 +15,9 @@ Requests (stdin)::
     {"id": 8, "op": "ping"}
     {"op": "shutdown"}      (or end of stdin) exit once the running solve is over
 
-``frames`` is ``[lo, hi]`` or the text ``"lo..hi"``; ``refit_keys`` and ``mu`` (the
-ground friction, as ``reconstruct --mu``) are optional.  Answers (stdout), each with the request's ``id``::
+``frames`` is ``[lo, hi]`` or the text ``"lo..hi"``; ``refit_keys``, ``mu`` (the
+ground friction, as ``reconstruct --mu``) and ``force_rate`` (as ``reconstruct
+--force-rate``) are optional.  Answers (stdout), each with the request's ``id``::
 
     {"event": "ready", "pid": 123, "warm_s": 0.4}                 once, at start
     {"id": 7, "event": "progress", "fraction": 0.5, "text": "..."}
@@ -217,12 +218,22 @@ class Server:
         if mu is not None and not (isinstance(mu, (int, float)) and not isinstance(mu, bool)
                                    and 0 < mu < 1e3):
             raise cli._Exit(cli.EXIT_INVALID, f"mu: expected a positive friction coefficient, got {mu!r}")
+        rate = req.get("force_rate")
+        if rate is not None and not (isinstance(rate, (int, float)) and not isinstance(rate, bool)
+                                     and 0 <= rate < 1e6):
+            raise cli._Exit(cli.EXIT_INVALID, f"force_rate: expected a weight >= 0 (as reconstruct "
+                                              f"--force-rate), got {rate!r}")
+        settings = {}
+        if mu is not None:
+            settings["mu"] = float(mu)
+        if rate is not None:
+            settings["force_rate_weight"] = float(rate)
         capture = cli._load(capture_path, "capture")
         runner.source = capture_path
         cli._check_output(output, capture_path)
         previous = cli._load(previous_path, "result")
         result = cli.resolve_document(runner, capture, previous, frames, refit, previous_path,
-                                      settings=None if mu is None else {"mu": float(mu)})
+                                      settings=settings or None)
         runner.save("interpolation", save_compact, output, result)
         spans = ", ".join(f"{a.name} frames {a.diagnostics['resolved_frames'][0]}.."
                           f"{a.diagnostics['resolved_frames'][1]}" for a in result.actors)

@@ -110,7 +110,8 @@ def can_warm_start(previous_actor, keyframes):
     return covers_every_frame(previous_actor.frames, keys[0], keys[-1])
 
 
-def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path, mu=None):
+def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path, mu=None,
+                 force_rate=None):
     """The ``resolve`` request of a correction at ``frame``, and its :class:`Segment`.
 
     Parameters
@@ -122,6 +123,9 @@ def warm_request(capture, actor_name, frame, capture_path, previous_path, output
         Clip frame of the correction (a drag, or a new or corrected keyframe).
     capture_path, previous_path, output_path : str
         Files of the request (the previous result is one actor's result document).
+    mu, force_rate : float, optional
+        The Solver panel's friction and force-rate weight (``reconstruct --mu``,
+        ``--force-rate``): a re-solve uses the physics of the solve it corrects.
 
     Returns
     -------
@@ -145,6 +149,8 @@ def warm_request(capture, actor_name, frame, capture_path, previous_path, output
                "refit_keys": [int(frame)] if int(frame) in keys else []}
     if mu is not None and mu > 0:
         request["mu"] = float(mu)
+    if force_rate is not None:
+        request["force_rate"] = float(force_rate)
     return request, segment
 
 

@@ -202,13 +202,24 @@ def prepare(context, kind, clip, actors, track_points=None, frame=None, stage=No
     return jobs.SolverJob(steps, folder, title=TITLES[kind]), plan, log
 
 
+# the force-rate weight of Key Poses > Refitted, Smooth Forces (docs/design/interpolation.md)
+SMOOTH_FORCE_RATE = 15.0
+
+
+def force_rate(settings):
+    """The force-rate weight the scene's Solver settings ask for, or None (the default, off)."""
+    return SMOOTH_FORCE_RATE if settings.physics_mode == 'REFINED' else None
+
+
 def _physics_args(settings):
     """Command-line options of the physics stage from the scene's Solver settings."""
     args = ["--mu", f"{float(settings.friction_mu):g}"] if settings.friction_mu > 0 else []
     if settings.physics_mode == 'HELD':
         args += ["--key-poses", "hard"]
     elif settings.physics_mode == 'REFINED':
-        args += ["--key-poses", "refit", "--force-rate", "15"]
+        args += ["--key-poses", "refit"]
+    if force_rate(settings) is not None:
+        args += ["--force-rate", f"{force_rate(settings):g}"]
     return args
 
 
@@ -236,10 +247,10 @@ def _steps(plan, folder, frame, stage, use_physics, track_frame=None, physics_ar
                                           "--stage", "all" if use_physics else "keyframes",
                                           *(physics_args if use_physics else ())],
                           plan.result_path, weight=0.7)]
-    return _segment_steps(plan, folder, frame, stage)
+    return _segment_steps(plan, folder, frame, stage, physics_args)
 
 
-def _segment_steps(plan, folder, frame, stage):
+def _segment_steps(plan, folder, frame, stage, physics_args=()):
     if len(plan.actors) != 1:
         raise ApplyError("a segment is re-solved for one actor at a time")
     name = plan.actors[0]
@@ -272,8 +283,9 @@ def _segment_steps(plan, folder, frame, stage):
     plan.segment = segment
     plan.previous = {name: json.loads(arm[RESULT_PROP])}
     path = _write(part, folder, "segment.json")
+    physics = list(physics_args) if stage == "all" else []       # the solve it corrects had them
     return [jobs.Step(f"Re-solve {segment.label}",
-                      ["reconstruct", path, "-o", plan.result_path, "--stage", stage],
+                      ["reconstruct", path, "-o", plan.result_path, "--stage", stage, *physics],
                       plan.result_path)]
 
 

@@ -493,7 +493,9 @@ def test_warm_request_and_when_a_result_can_seed_it():
     req, _ = refine.warm_request(capture, ACTOR, 20, "c.json", "p.json", "o.json")
     assert req["frames"] == [10, 30] and req["refit_keys"] == [20]   # a corrected key pose
     req, _ = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json", mu=0.45)
-    assert req["mu"] == 0.45                         # the Solver panel's friction goes along
+    assert req["mu"] == 0.45 and "force_rate" not in req   # the Solver panel's friction goes along
+    req, _ = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json", force_rate=15.0)
+    assert req["force_rate"] == 15.0                 # and Smooth Forces
     with pytest.raises(refine.RefineError, match="outside the keyframes"):
         refine.warm_request(capture, ACTOR, 31, "c.json", "p.json", "o.json")
     with pytest.raises(refine.RefineError, match="no actor 'nobody'"):

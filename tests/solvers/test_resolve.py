@@ -270,6 +270,18 @@ class _Client:
                     return events
 
 
+def _force_steps(actor):
+    """Sum over the re-solved frames of |total contact force(t+1) - total(t)| (N)."""
+    lo, hi = actor.diagnostics["resolved_frames"]
+    frames = np.arange(lo, hi + 1)
+    total = np.zeros((len(frames), 3))
+    for cf in actor.contact_forces:
+        for f, F in zip(cf.frames, np.asarray(cf.force, float)):
+            if lo <= f <= hi and np.all(np.isfinite(F)):
+                total[int(f) - lo] += F
+    return float(np.linalg.norm(np.diff(total, axis=0), axis=1).sum())
+
+
 def test_server_re_solves_cancels_and_stays_alive(solved, tmp_path):
     doc, capture, previous = solved
     keys = _keys(doc)
@@ -326,6 +338,14 @@ def test_server_re_solves_cancels_and_stays_alive(solved, tmp_path):
         assert client.until_done(7)[-1]["status"] == "cancelled"
         client.send({"op": "ping", "id": 8})
         assert client.read()["event"] == "pong"
+        # the force rate of the solve being corrected goes along (Smooth Forces)
+        client.send(dict(req, id=9, force_rate=-1))
+        done = client.until_done(9)[-1]
+        assert done["exit"] == 2 and done["error"].startswith("force_rate:"), done
+        smooth = tmp_path / "smooth.json"
+        client.send(dict(req, id=10, force_rate=50.0, output=str(smooth)))
+        assert client.until_done(10)[-1]["exit"] == 0
+        assert _force_steps(load_result(str(smooth)).actors[0]) < _force_steps(first.actors[0])
         client.send({"op": "shutdown"})
         assert client.proc.wait(timeout=30) == 0
     finally:
