@@ -57,9 +57,10 @@ from solvers.interpolation.reference import keyframe_result_from_truth, linear_i
 from solvers.log import Log  # noqa: E402
 from solvers.scenes.cameras import static_camera  # noqa: E402
 from solvers.scenes.capture_builder import make_capture  # noqa: E402
-from solvers.skeleton import forward_kinematics  # noqa: E402
+from solvers.skeleton import DOF_NAMES, forward_kinematics  # noqa: E402
 
 G = 9.81
+NOISE_PX = 2.0
 TRACKED = ("head", "pelvis", "elbow.L", "elbow.R", "wrist.L", "wrist.R", "knee.L", "knee.R",
            "ankle.L", "ankle.R", "toe.R")           # 11 of the 18 points
 
@@ -81,15 +82,20 @@ def load(name, quick):
     return m.rigidified()
 
 
-def scene(motion, seed=0, key_fraction=0.035):
+def scene(motion, seed=0, key_fraction=0.035, estimated=False):
+    """Capture, truth and keyframe result: the true key poses, or (``estimated``) the
+    keyframe stage's from keyframe annotations with the same 2 px noise."""
     nk = max(2, int(round(key_fraction * motion.n_frames)) + 1)
-    doc, truth = make_capture(motion, static_camera(motion), keyframes=nk, noise_px=0.0,
-                              track_noise_px=2.0, seed=seed)
+    doc, truth = make_capture(motion, static_camera(motion), keyframes=nk,
+                              noise_px=NOISE_PX if estimated else 0.0, track_noise_px=NOISE_PX, seed=seed)
     actor = doc["actors"][0]
     actor["observations"] = [o for o in actor["observations"]
                              if o["source"] != "track" or o["point"] in TRACKED]
     actor["track_points"] = list(TRACKED)
     capture = parse_capture(doc)
+    if estimated:
+        from solvers import stages
+        return capture, truth, stages.get_stage("keyframes")(capture, Log())
     return capture, truth, keyframe_result_from_truth(capture, truth)
 
 
@@ -122,15 +128,23 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             "status": status}
 
 
-def run_motion(name, quick, overrides=None):
+def run_motion(name, quick, overrides=None, estimated=False):
     motion = load(name, quick)
-    capture, truth, kr = scene(motion)
+    capture, truth, kr = scene(motion, estimated=estimated)
     keys = np.array(capture.actors[0].keyframes)
     frames = np.arange(keys[0], keys[-1] + 1)
     mass = capture.actors[0].mass_kg
     rows = {}
-    q_lin = linear_interpolation(keys, truth.q[keys - 1], frames)
-    rows["linear"] = metrics(q_lin, truth, truth.lengths, mass, truth.sole_heights, capture, 0.0, "-")
+    if estimated:
+        ka = kr.actors[0]
+        lengths = np.array([ka.bone_lengths_m[b] for b in names.BONES])
+        sole = ka.extra["sole_heights_m"]
+        cols = [ka.dof_names.index(d) for d in DOF_NAMES]
+        key_q = np.asarray(ka.dof_values, float)[:, cols]
+    else:
+        lengths, sole, key_q = truth.lengths, truth.sole_heights, truth.q[keys - 1]
+    q_lin = linear_interpolation(keys, key_q, frames)
+    rows["linear"] = metrics(q_lin, truth, lengths, mass, sole, capture, 0.0, "-")
     over = dict(overrides or {})
     for label, settings, physics in (("no image", pr.Settings(image_weight=0.0, **over), True),
                                      ("no physics", pr.Settings(**over), False),
@@ -141,7 +155,7 @@ def run_motion(name, quick, overrides=None):
         a = res.actors[0]
         d = a.diagnostics
         root = d.get("root_residual_force_N_max")
-        rows[label] = metrics(a.dof_values, truth, truth.lengths, mass, truth.sole_heights, capture, T,
+        rows[label] = metrics(a.dof_values, truth, lengths, mass, sole, capture, T,
                               d["status"], None if root is None else 100.0 * root / (mass * G))
     info = (f"{name}: {motion.n_frames} frames at 30 fps, {len(keys)} keyframes "
             f"({100.0 * len(keys) / motion.n_frames:.1f} %), flight frames {int(motion.in_flight().sum())}")
@@ -236,6 +250,9 @@ def main(argv=None):
                     help="table 1's Settings.key_poses (default: the Settings default)")
     ap.add_argument("--force-rate", type=float, default=None,
                     help="table 1's Settings.force_rate_weight (default: the Settings default)")
+    ap.add_argument("--estimated-keys", action="store_true",
+                    help="table 1 with the keyframe stage's key poses (keyframe annotations with "
+                         "2 px noise) instead of the true ones: the whole pipeline after tracking")
     args = ap.parse_args(argv)
     overrides = {}
     if args.key_poses is not None:
@@ -247,7 +264,7 @@ def main(argv=None):
         return 2
     results = {}
     for name in args.motions.split(","):
-        results[name] = run_motion(name, args.quick, overrides)
+        results[name] = run_motion(name, args.quick, overrides, args.estimated_keys)
     print_table(results)
     if not args.no_speed:
         print()
