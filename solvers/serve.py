@@ -79,9 +79,12 @@ def warm_up():
     """Import the solvers and build (or load) the casadi Functions a re-solve uses."""
     from .interpolation import framemodel, resolve  # noqa: F401
     from .interpolation import transcription  # noqa: F401
+    from .interpolation.oracle import point_hessian_function
     from .keyframes import fit
     framemodel.frame_functions(())
-    framemodel.contact_hessian_function()
+    # the points' second derivatives (the image term's residual curvature, switched on in a
+    # segment whose objective rises), from the disk cache
+    point_hessian_function()
     fit._mapped(1)
     # IPOPT's plugin and MUMPS load with the first solve: pay it here, on a toy program
     import casadi as ca

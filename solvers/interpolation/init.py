@@ -170,8 +170,10 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
                 "propagated": {"objective": float(other.stats["objective"]), "status": other.status,
                                "reprojection_px": _reprojection_px(prob, other),
                                "iterations": int(other.iterations)}}
+        # objectives within the stopping rule's tolerance are the same optimum: keep the first
+        margin = float(prob.settings.objective_tol) * abs(float(sol.stats["objective"]))
         if other.status == "converged" and (sol.status != "converged"
-                                            or other.stats["objective"] < sol.stats["objective"]):
+                                            or other.stats["objective"] < sol.stats["objective"] - margin):
             other.stats["start"] = dict(note, kept="propagated")
             other.seconds += sol.seconds
             solutions[k] = other

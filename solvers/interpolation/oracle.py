@@ -25,6 +25,7 @@ pushed through each frame's window, fixed for the whole solve.
 """
 
 import time
+from functools import lru_cache
 
 import numpy as np
 
@@ -94,6 +95,14 @@ def _window_mask(mask_z, lay, n_rows):
 
 LANDING_IMPACT_S = 0.1
 
+
+@lru_cache(maxsize=None)
+def point_hessian_function():
+    """``framemodel.contact_hessian_function`` (``(q, lengths, lam[54]) -> d^2 (lam . vec(P))
+    / dq^2``), built once per process through the disk cache of the frame Functions."""
+    return framemodel._cached("point-hessian", lambda: {"H": framemodel.contact_hessian_function()})["H"]
+
+
 class Oracle:
     """Everything IPOPT needs about one segment's program.
 
@@ -136,6 +145,10 @@ class Oracle:
         self.x_target0 = np.zeros(layout.nx - layout.n_ctrl - layout.n_force)
         # measured: the contact rows' curvature doubles the iterations of a flight segment
         self.contact_curvature = False
+        # the residual curvature of the image term (its positive part): see _image_curvature;
+        # transcription switches it on when the objective starts to rise
+        self.image_curvature = False
+        self._Hfk = None
         self.root_curvature = root_curvature
         self._contact_rows()
         self._quadratic()
@@ -700,17 +713,21 @@ class Oracle:
         Jp = self._q_to_window(c["J_proj"])
         wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
         H[:, :Wc, :Wc] += np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp)
+        # second derivatives of the points (37 x 37 per frame) weighted by the image residuals
+        # (positive part) and, optionally, the contact multipliers
+        Hq = None
+        if self.image_curvature and lam_f:
+            Hq = self._image_curvature(c, lam_f)
         if self.n_contact and self.contact_curvature:
             lamP = self._contact_lambda(x, c, CONTACT_SCALE * lam_g[6 * n:6 * n + self.n_contact])
             if np.any(lamP):
-                if not hasattr(self, "_Hfk"):
-                    self._Hfk = framemodel.contact_hessian_function().map(n)
-                Hfk = np.asarray(self._Hfk(c["Z"][:N_D], self.prob.lengths, lamP.T))
-                Hfk = Hfk.reshape(N_D, n, N_D).transpose(1, 0, 2)
-                d = lay.w_dof
-                Hq = np.take_along_axis(np.take_along_axis(Hfk, d[:, :, None], axis=1), d[:, None, :], axis=2)
-                b0 = lay.w_b[0]
-                H[:, :Wc, :Wc] += Hq * b0[:, :, None] * b0[:, None, :]
+                Hc = self._point_hessian(c, lamP)
+                Hq = Hc if Hq is None else Hq + Hc
+        if Hq is not None:
+            d = lay.w_dof
+            Hq = np.take_along_axis(np.take_along_axis(Hq, d[:, :, None], axis=1), d[:, None, :], axis=2)
+            b0 = lay.w_b[0]
+            H[:, :Wc, :Wc] += Hq * b0[:, :, None] * b0[:, None, :]
         if self.root_curvature != "none":
             Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
             lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T
@@ -721,6 +738,52 @@ class Oracle:
         self.n_eval["hessian"] += 1
         self.t_eval["hessian"] += time.perf_counter() - t0
         return data
+
+    def _point_hessian(self, c, lamP):
+        """``sum_j lamP_j . d^2 P_j / dq^2`` per frame (n, 37, 37); ``lamP`` (n, 54)."""
+        if self._Hfk is None:
+            self._Hfk = point_hessian_function().map(self.n)
+        Hfk = np.asarray(self._Hfk(c["Z"][:N_D], self.prob.lengths, np.ascontiguousarray(lamP.T)))
+        return Hfk.reshape(N_D, self.n, N_D).transpose(1, 0, 2)
+
+    def _image_curvature(self, c, lam_f):
+        """The positive part of the image term's curvature that Gauss-Newton leaves out.
+
+        The image term's Hessian is ``J^T W J`` (Gauss-Newton) plus the residuals times
+        the second derivatives of the projections.  Along a direction that moves a point
+        along its camera ray the first is nearly zero, the second is not (the arc of a
+        rotating limb is seen): without it the steps overshoot there and swing back.
+        Measured on the OpenSim walk (60 fps, estimated key poses), a 42-frame segment
+        took 122 iterations with the neck and the root roll swinging 0.3 rad from one
+        iteration to the next (the image term's curvature along the step 286, its
+        Gauss-Newton model 66); with this term 20, to the same optimum.  Only the part
+        of each frame's matrix with positive eigenvalues is kept, so the Hessian stays
+        positive semi-definite (where the residuals make the image term flatter than
+        Gauss-Newton says, Gauss-Newton is merely cautious).  The perspective division's
+        own curvature is left out (the points move a few centimetres at metres from the
+        camera).
+        """
+        lamP = lam_f * self._image_point_gradient(c).reshape(self.n, -1)
+        if not np.any(lamP):
+            return None
+        Hs = self._point_hessian(c, lamP)
+        w, V = np.linalg.eigh(Hs)
+        return np.matmul(V * np.maximum(w, 0.0)[:, None, :], V.transpose(0, 2, 1))
+
+    def _image_point_gradient(self, c):
+        """The image term's gradient with respect to the world points (n, 18, 3)."""
+        seg, n = self.seg, self.n
+        Xc = np.einsum("tab,tjb->tja", seg.cam_R, c["P"]) + seg.cam_t[:, None]
+        iz = 1.0 / Xc[..., 2]
+        f = seg.cam_f[:, None] * iz                                   # (n, 18)
+        g = c["img_g"]                                                # d f / d proj (n, 18, 2)
+        # d proj / d Xc = f / z [[1, 0, -x/z], [0, 1, -y/z]]: its transpose times g, in the
+        # camera frame, then rotated to the world
+        gc = np.empty((n, len(names.POINTS), 3))
+        gc[..., 0] = f * g[..., 0]
+        gc[..., 1] = f * g[..., 1]
+        gc[..., 2] = -f * iz * (Xc[..., 0] * g[..., 0] + Xc[..., 1] * g[..., 1])
+        return np.einsum("tja,tab->tjb", gc, seg.cam_R)
 
     def _contact_lambda(self, x, c, lam):
         """Contact multipliers as weights on the 54 point coordinates of each frame."""

@@ -22,6 +22,7 @@ import numpy as np
 from ..log import Cancelled
 from ..skeleton.definition import N_DOFS
 from . import framemodel
+from .oracle import point_hessian_function
 from .transcription import solve_segment
 
 __all__ = ["solve_segments", "default_workers"]
@@ -64,13 +65,15 @@ def _work(prob, index, physics, q_init, x_init=None, ends=(None, None)):
 def _warm_functions(prob):
     """Build the frame Functions the segments need before the pool forks.
 
-    Not the contact-curvature Hessian: it is off by default (``Oracle``) and took
-    0.4 s to build in every process; a solve that asks for it builds it itself.
+    The points' second derivatives (``oracle.point_hessian_function``: the image
+    term's residual curvature, and the contact curvature when asked for) are built
+    here too, once, instead of in every worker.
     """
     for i in range(prob.n_segments):
         seg = prob.segment(i)
         points = tuple(sorted({ph.point for ph in seg.fixed}))
         framemodel.frame_functions(points)
+    point_hessian_function()
 
 
 def solve_segments(prob, log, physics=True, q_init=None, workers=None):

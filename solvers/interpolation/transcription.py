@@ -176,6 +176,45 @@ class SegmentSolution:
 
 
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+IMAGE_CURVATURE = "auto"
+
+
+class _CurvatureSwitch:
+    """Switch the image term's residual curvature on (``Oracle.image_curvature``) at the
+    first iteration whose objective rose above the previous one's.
+
+    A Gauss-Newton Hessian leaves out the residuals times the projections' second
+    derivatives; along directions that move points along their camera rays that is
+    most of the image term's curvature, the steps overshoot and IPOPT's filter
+    alternates between lowering the objective and restoring the constraints (measured:
+    a 42-frame segment of the OpenSim walk, 122 iterations with the neck swinging
+    0.3 rad back and forth; 20 with the curvature).  A rising objective is the sign of
+    it.  Not from the start: far from the images the residuals are large and their
+    curvature holds the first steps back, and the take-off segment of the DeepMimic
+    jump then ended in a worse local optimum (objective 2374 against 2330, joint error
+    5.5 cm against 3.1); a segment whose objective falls at every iteration is solved as
+    before, iterate for iterate.
+    """
+
+    def __init__(self, orc, lbg, ubg, constraint_tol):
+        self.orc, self.lbg, self.ubg = orc, lbg, ubg
+        self.limit = 10.0 * constraint_tol
+        self.f_prev = None
+        self.iteration = -1
+        self.since = None           # the iteration it was switched on at
+
+    def __call__(self, f, g):
+        """Called with the objective and constraints of every iterate, the start first."""
+        self.iteration += 1
+        if self.orc.image_curvature:
+            return
+        if self.f_prev is not None and f > self.f_prev:
+            g = np.asarray(g)
+            viol = max(float(np.max(self.lbg - g, initial=0.0)), float(np.max(g - self.ubg, initial=0.0)))
+            if viol <= self.limit:
+                self.orc.image_curvature = True
+                self.since = self.iteration
+        self.f_prev = f
 
 
 def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physics=True,
@@ -216,6 +255,12 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     ipopt_options = dict(ipopt_options or {})
     orc = Oracle(prob, seg, lay, physics=physics, root_curvature=root_curvature)
     orc.contact_curvature = ipopt_options.pop("contact_curvature", orc.contact_curvature)
+    # the image term's residual curvature: "auto" (the default) switches it on at the first
+    # iteration the objective rises (see _CurvatureSwitch), True from the start, False never
+    curvature = ipopt_options.pop("image_curvature", IMAGE_CURVATURE)
+    if curvature not in (True, False, "auto", 0, 1):
+        raise ValueError(f"image_curvature: expected True, False or 'auto', got {curvature!r}")
+    orc.image_curvature = curvature is True or curvature == 1
     x0 = initial_guess(prob, seg, lay, q_init)
     orc.x_target0 = x0[lay.n_ctrl + lay.n_force:].copy()
     if x_init is not None:
@@ -275,9 +320,12 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
            CB("hess_lag", h_cb, [spx, sp0, sp1, spg], [spH])]
     it_count = [0]
     stopped = [False]
+    switch = _CurvatureSwitch(orc, lbg, ubg, s.constraint_tol) if curvature == "auto" else None
 
-    def iter_cb(*args):
+    def iter_cb(y, f, g, *rest):
         it_count[0] += 1
+        if switch is not None:
+            switch(float(f[0]), g)
         if cancel is not None and cancel():
             stopped[0] = True
             return [1.0]
@@ -311,7 +359,10 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     res = solver(x0=x0 / scale, lbx=lbx / scale, ubx=ubx / scale, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     x = np.asarray(res["x"], float).ravel() * scale
-    return _finish(prob, seg, lay, orc, x, stats, stopped[0], it_count[0], t_start, t_setup, physics)
+    sol = _finish(prob, seg, lay, orc, x, stats, stopped[0], it_count[0], t_start, t_setup, physics)
+    sol.stats["image_curvature_from"] = (0 if curvature is True or curvature == 1 else
+                                         None if switch is None else switch.since)
+    return sol
 
 
 def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup, physics):
