@@ -28,7 +28,8 @@ penetration (mm, deepest sole below z = 0); flight: mean |CoM acceleration -
 g| (m/s^2) over frames whose neighbours are airborne too; root residual (max,
 % body weight); runtime (s, the interpolation stage, 2 processes).
 
-Speed: one 20-frame segment (setup + solve), a 100-frame clip (4 keyframes),
+Speed: one 20-frame segment (setup + solve), a 100-frame clip (4 keyframes)
+with the key poses held and refitted (the default for the keyframe stage's),
 and 50 against 100 frames (the issue asks 2N <= 2.2 x N); each timed
 ``--repeat`` times, minimum and median of the wall time and of the CPU time
 (this process and its segment workers) printed: the machine is shared, and
@@ -238,6 +239,15 @@ def speed(repeat):
               f"{t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f} ({d['status']}; segments "
               f"{[s['iterations'] for s in d['segments']]} iterations; resimulation "
               f"{d['timings_s'].get('resimulation', 0):.2f} s of the last run)")
+    # the default for the keyframe stage's key poses: refitted (two passes over the segments)
+    box = {}
+    t = timed(lambda: box.setdefault("r", interpolate(capture, kr, Log(), pr.Settings(key_poses="refit"))),
+              repeat)
+    d = box["r"].actors[0].diagnostics
+    print(f"  the same 100 frames, key poses refitted (key_poses=refit, the default for estimated key "
+          f"poses): wall {t[0]:.2f} / {t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f} ({d['status']}; held pass "
+          f"{[s['iterations'] for s in d['segments']]} iterations, first pass "
+          f"{[(s.get('refit') or {}).get('first_pass', {}).get('iterations') for s in d['segments']]})")
 
 
 def main(argv=None):
