@@ -33,7 +33,12 @@ from .solve import solve_segments
 
 __all__ = ["solve_refit", "consensus_key_poses"]
 
-FIRST_PASS_MAX_ITER = 40
+# step 1 only has to move the ends: 10 iterations at a 1e-3 relative objective change
+# instead of 40 at 1e-4 took the 100-frame CMU clip of benchmarks/interpolation.py from
+# 4.9 to 3.5 s, with the OpenSim walk's GRF 61.8 -> 60.6 % BW and table 1 with estimated
+# key poses within 0.07 cm
+FIRST_PASS_MAX_ITER = 10
+FIRST_PASS_OBJECTIVE_TOL = 1e-3
 VOTING = ("converged", "not_converged")
 
 
@@ -110,8 +115,11 @@ def solve_refit(prob, capture_actor, log, physics=True):
         The user cancelled.
     """
     # no velocity pass in step 1: its ends are about to move
-    loose = replace(prob, soft_segments=True, settings=replace(
-        prob.settings, continuity="position", max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER)))
+    first_settings = replace(prob.settings, continuity="position",
+                             max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER))
+    if FIRST_PASS_OBJECTIVE_TOL is not None:
+        first_settings = replace(first_settings, objective_tol=FIRST_PASS_OBJECTIVE_TOL)
+    loose = replace(prob, soft_segments=True, settings=first_settings)
     first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
     key_q, votes = consensus_key_poses(prob, first)
     try:
