@@ -28,8 +28,10 @@ from dataclasses import replace
 import numpy as np
 
 from .init import solve_with_start
+from .layout import Layout, initial_guess
 from .problem import ProblemError, with_key_poses
-from .solve import solve_segments
+from .resolve import WARM_IPOPT
+from .solve import _run, default_workers, solve_segments
 
 __all__ = ["solve_refit", "consensus_key_poses"]
 
@@ -89,6 +91,37 @@ def _motion(prob, solutions, key_q):
     return q
 
 
+def _held_start(loose, held, i, first, q_i):
+    """Step 3's starting vector of segment ``i``: step 1's solution in the held layout.
+
+    The interior controls, the forces and the contact places no key pose fixes are
+    step 1's; the end controls are the refitted key poses.  None (start from
+    ``q_i`` alone) when step 1 did not solve this segment or its layout differs.
+    """
+    a, b = held.segment_frames(i)
+    sol = next((s for s in first if int(s.frames[0]) == a and int(s.frames[-1]) == b), None)
+    if sol is None or sol.status not in VOTING or getattr(sol, "x", None) is None:
+        return None
+    seg_h, seg_s = held.segment(i), loose.segment(i)
+    lay_h, lay_s = Layout(seg_h, held.dt, held.settings), Layout(seg_s, loose.dt, loose.settings)
+    if lay_h.n_force != lay_s.n_force or len(lay_h.groups) != len(lay_s.groups) or len(sol.x) != lay_s.nx:
+        return None
+    x = initial_guess(held, seg_h, lay_h, q_i)
+    for (_, nc_h, *_r, idx_h), (_, nc_s, *_q, idx_s) in zip(lay_h.groups, lay_s.groups):
+        if nc_h != nc_s:
+            return None
+        x[idx_h[1:-1]] = sol.x[idx_s[1:-1]]
+    x[lay_h.n_ctrl:lay_h.n_ctrl + lay_h.n_force] = sol.x[lay_s.n_ctrl:lay_s.n_ctrl + lay_s.n_force]
+    for h, s_ in list(zip(lay_h.ground_target, lay_s.ground_target)) + \
+            list(zip(lay_h.fixed_target, lay_s.fixed_target)):
+        if h is not None and s_ is not None:
+            x[h] = sol.x[s_]
+    for h, s_ in zip(lay_h.distance_var, lay_s.distance_var):
+        if h is not None and s_ is not None:
+            x[h] = sol.x[s_]
+    return x
+
+
 def solve_refit(prob, capture_actor, log, physics=True):
     """Solve ``prob`` with key poses refitted by their segments (see the module).
 
@@ -132,7 +165,17 @@ def solve_refit(prob, capture_actor, log, physics=True):
     # positions only meet at the keyframes: holding the consensus velocity there too made
     # the procedural jump of tests/solvers/test_refit.py 4.9 -> 8.1 cm worse (the two
     # segments' end velocities differ by up to 10 rad/s; their mean suits neither)
-    final = None if q0 is None else solve_segments(held, log.sub(0.5, 1.0), physics=physics, q_init=q0)
+    final = None
+    if q0 is not None:
+        jobs = []
+        for i in range(held.n_segments):
+            a, b = held.segment_frames(i)
+            q_i = q0[held.index(a):held.index(b) + 1]
+            x_i = _held_start(loose, held, i, first, q_i)
+            # from step 1's solution the warm-start options of a re-solve apply (resolve.py)
+            jobs.append((i, (physics, q_i, x_i, (None, None), None if x_i is None else WARM_IPOPT)))
+        final = _run(held, jobs, default_workers(held.n_segments, held.settings), log.sub(0.5, 1.0),
+                     " (key poses refitted)")
     if final is None or any(s.status != "converged" for s in final):
         # the refitted start can be a poor one where step 1 failed: the usual starts
         final = solve_with_start(held, log.sub(0.5, 1.0), physics, solve=solve_segments)
