@@ -26,7 +26,7 @@ from ..skeleton.ik import inverse_kinematics
 from .lm import BlockArrow, least_squares
 from .problem import BONE_GROUP, N_GROUPS
 
-__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "initial_q", "pose_prior", "POSE_PRIOR_DEG"]
+__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "refine_focal", "initial_q", "pose_prior", "POSE_PRIOR_DEG"]
 
 N_POINTS = len(names.POINTS)
 N_BONES = len(names.BONES)
@@ -135,40 +135,13 @@ def initial_q(X):
     return inverse_kinematics(X, clip_to_limits=True)
 
 
-def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upper=None,
-                 ftol=1e-9, atol=1e-8, limits=True, pose_prior=None, backtrack=False):
-    """Minimise the energy over generalised coordinates and shared parameters.
-
-    Parameters
-    ----------
-    energy : Energy
-    q0 : ndarray (K, N_DOFS)
-    shared0 : ndarray
-    max_iter : int
-    shared_lower, shared_upper : ndarray, optional
-        Bounds of the shared parameters.
-    limits : bool
-        Keep the joints within their limits (bounds); False leaves them free.
-    pose_prior : dict of str to float, optional
-        Standard deviation (degrees) of the pull of each named dof to the rest
-        pose (see :func:`pose_prior`); default none.
-    backtrack : bool
-        Halve a rejected step once before raising the damping
-        (:func:`~.lm.least_squares`).
-
-    Returns
-    -------
-    q : ndarray (K, N_DOFS)
-    shared : ndarray
-    X : ndarray (K, 18, 3)
-        The model's points at ``q``.
-    result : LMResult
-    """
+def _objective(energy, q_anchor, pose_prior):
+    """``fun(x, normal)`` of step 2 for :func:`~.lm.least_squares`: the energy plus the
+    weak pull to ``q_anchor``, the gauge priors and the pose prior."""
     K = energy.K
     ns = energy.layout.n
     nq = K * N_DOFS
     lsl = energy.layout.lengths
-    q_anchor = np.clip(q0, DOF_LOWER, DOF_UPPER) if limits else np.array(q0, float)
     w_dof = np.full(N_DOFS, 1.0 / SIGMA_Q ** 2)
     w_dof[DOF_NAMES.index("back.flex")] = 1.0 / SIGMA_BACK_FLEX ** 2
     w_anchor = np.tile(w_dof, K)
@@ -218,6 +191,43 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
             A[iR, iL] -= wp * wp
         return cost + anchor, g_, A
 
+    return fun
+
+
+def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upper=None,
+                 ftol=1e-9, atol=1e-8, limits=True, pose_prior=None, backtrack=False):
+    """Minimise the energy over generalised coordinates and shared parameters.
+
+    Parameters
+    ----------
+    energy : Energy
+    q0 : ndarray (K, N_DOFS)
+    shared0 : ndarray
+    max_iter : int
+    shared_lower, shared_upper : ndarray, optional
+        Bounds of the shared parameters.
+    limits : bool
+        Keep the joints within their limits (bounds); False leaves them free.
+    pose_prior : dict of str to float, optional
+        Standard deviation (degrees) of the pull of each named dof to the rest
+        pose (see :func:`pose_prior`); default none.
+    backtrack : bool
+        Halve a rejected step once before raising the damping
+        (:func:`~.lm.least_squares`).
+
+    Returns
+    -------
+    q : ndarray (K, N_DOFS)
+    shared : ndarray
+    X : ndarray (K, 18, 3)
+        The model's points at ``q``.
+    result : LMResult
+    """
+    K = energy.K
+    ns = energy.layout.n
+    nq = K * N_DOFS
+    q_anchor = np.clip(q0, DOF_LOWER, DOF_UPPER) if limits else np.array(q0, float)
+    fun = _objective(energy, q_anchor, pose_prior)
     qlo = DOF_LOWER if limits else np.full(N_DOFS, -np.inf)
     qup = DOF_UPPER if limits else np.full(N_DOFS, np.inf)
     lo = np.concatenate([np.tile(qlo, K), np.full(ns, -np.inf) if shared_lower is None else shared_lower])
@@ -226,5 +236,104 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
     res = least_squares(fun, x0, lo, up, max_iter=max_iter, ftol=ftol, atol=atol, backtrack=backtrack)
     q = res.x[:nq].reshape(K, N_DOFS)
     s = res.x[nq:]
-    X = fk_points(q, np.exp(s[lsl])[BONE_GROUP])
+    X = fk_points(q, np.exp(s[energy.layout.lengths])[BONE_GROUP])
     return q, s, X, res
+
+
+def refine_focal(energy, q, shared, pose_prior=None, inner_iter=40, max_rounds=12, tol=1e-6,
+                 backtrack=False):
+    """Newton's method on the profile of the energy in the log focal length.
+
+    Step 2's Levenberg–Marquardt barely moves an unknown focal length: at
+    4-5 m with the body 0.5 m deep the view is nearly orthographic, so the
+    focal length and every keyframe's depth trade off almost exactly (``f / Z``
+    fixes the image size) and the Schur complement of ``log f`` in ``J^T J`` is
+    about 1e-6 of its diagonal, against which Marquardt's damping (relative to
+    the diagonal) suppresses any step.  Here the focal length is held while
+    the rest is solved (each solve warm-started), and moved by the Newton step
+    of that profile: the Gauss–Newton step's focal component ``-(A^-1 g)_f``
+    (at a minimum of the rest it is ``-g_f / schur``, the envelope theorem).
+    Each move carries every keyframe's root depth along the camera ray in
+    proportion (the image barely changes: the predictor of the solve), and
+    is halved until the profile's cost falls.
+
+    Parameters
+    ----------
+    energy : Energy
+        With a free focal length.
+    q : ndarray (K, N_DOFS)
+    shared : ndarray
+        Step 2's solution.
+    pose_prior : dict, optional
+    inner_iter : int
+        Levenberg–Marquardt steps of each solve at a held focal length.
+    max_rounds : int
+        Newton steps at most.
+    tol : float
+        Stop when the step in log f is below this.
+
+    Returns
+    -------
+    q, shared, X, result
+        As :func:`fit_skeleton`; ``result.iterations`` counts every solve's steps.
+    rounds : int
+        Newton steps taken.
+    """
+    cam, L = energy.cam, energy.layout
+    if not cam.free_focal:
+        raise ValueError("refine_focal: the energy's focal length is known")
+    K = energy.K
+    nq = K * N_DOFS
+    i = L.cam.start + cam.focal_slot
+    lo = np.full(L.n, -np.inf)
+    up = np.full(L.n, np.inf)
+    iterations = 0
+
+    def held(q0, s0):
+        nonlocal iterations
+        lo[i] = up[i] = s0[i]
+        out = fit_skeleton(energy, q0, s0, max_iter=inner_iter, shared_lower=lo, shared_upper=up,
+                           pose_prior=pose_prior, backtrack=backtrack, ftol=1e-10, atol=1e-16)
+        iterations += out[3].iterations
+        return out
+
+    def moved(q0, s0, step):
+        # keep each root's image, carry its camera depth with the focal length
+        R, t, *_ = cam.evaluate(s0[L.cam])
+        pc = np.einsum("kab,kb->ka", R, q0[:, :3]) + t
+        pc[:, 2] *= np.exp(step)
+        q1 = np.array(q0, float)
+        q1[:, :3] = np.einsum("kba,kb->ka", R, pc - t)
+        s1 = np.array(s0, float)
+        s1[i] += step
+        return q1, s1
+
+    cur = held(q, shared)
+    rounds = 0
+    for _ in range(max_rounds):
+        qc, sc, _, res = cur
+        x = res.x
+        fun = _objective(energy, np.clip(qc, DOF_LOWER, DOF_UPPER), pose_prior)
+        _, g, A = fun(x, True)
+        Ad = A.dense() if isinstance(A, BlockArrow) else A
+        e = np.zeros(x.size)
+        e[nq + i] = 1.0
+        try:
+            v = np.linalg.solve(Ad + np.eye(x.size) * 1e-12 * np.abs(np.diag(Ad)).max(), e)
+        except np.linalg.LinAlgError:
+            break
+        step = float(np.clip(-(v @ g), -0.3, 0.3))   # -(A^-1 g)_f, A symmetric
+        if abs(step) < tol:
+            break
+        rounds += 1
+        for _ in range(4):
+            trial = held(*moved(qc, sc, step))
+            if trial[3].cost < res.cost:
+                cur = trial
+                break
+            step *= 0.5
+        else:
+            break
+    q, s, X, res = cur
+    res.iterations = iterations
+    return q, s, X, res, rounds

@@ -17,7 +17,7 @@ from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, N_DOFS
 from ..blas_threads import single_blas_thread
 from .camera import CameraModel, static_rotation
 from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, Energy, Weights, standing_height_groups
-from .fit import fit_skeleton, initial_q, pose_prior
+from .fit import fit_skeleton, initial_q, pose_prior, refine_focal
 from .problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL
 from .signfree import normalized_rays, pair_depth_factors, solve_sign_free
 from .signs import build_points, choose_signs, search_depths
@@ -35,6 +35,7 @@ SCALE_WARN_REL = 0.05
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
 FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
+FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
 
 
 @dataclass
@@ -223,15 +224,45 @@ def solve_problem(problem, weights=None, log=None):
     KeyframeSolution
     """
     with single_blas_thread():
-        return _solve(problem, weights, log)
+        sol = _solve(problem, weights, log)
+        if not _searches_focal(problem):
+            return sol
+        # The first pass chose the depth signs and the start of step 2 with the
+        # focal length's first guess (10-30 % off): its poses can sit in another
+        # basin near the right focal length (a tibia on the other root of its
+        # ray, on its hint's side).  A second pass from the first one's focal
+        # length is the known-focal solve, then the search again.
+        again = _solve(problem, weights, log, f_start=float(sol.focal[0]))
+        first_s = sol.diagnostics["timings_s"]["total"]
+        best = again if again.diagnostics.pop("_cost") <= sol.diagnostics.pop("_cost") else sol
+        best.diagnostics["timings_s"]["total"] = round(first_s + again.diagnostics["timings_s"]["total"], 4)
+        best.diagnostics["iterations"]["focal_passes"] = 2
+        return best
 
 
-def _solve(problem, weights, log):
+def _searches_focal(problem):
+    """Whether the focal length is searched over the full energy (:func:`.fit.refine_focal`).
+
+    Only for an unknown focal length and exact annotations (no focal prior):
+    the energy's profile in the focal length is so flat (curvature about 0.1
+    to 0.2 per unit of log f squared, in pixels squared, at 4-5 m) that
+    with noisy points the focal prior decides it, and the search would only
+    cost time (docs/design/keyframes.md, "Exact recovery of an unknown focal length").
+    """
+    return problem.focal is None and not float(problem.annotation_sigma_px) > 0
+
+
+def _solve(problem, weights, log, f_start=None):
     w = weights or Weights()
     t_start = time.perf_counter()
     timings = {}
     warnings = list(problem.warnings)
     K = problem.K
+    search_focal = _searches_focal(problem)
+    if search_focal:
+        # exact points: the focal length is the energy's, as the poses are (the
+        # pose prior is off too); its prior would pull it to the first guess
+        w = dataclasses.replace(w, focal_prior=np.inf)
 
     def tick(name, t0):
         timings[name] = round(time.perf_counter() - t0, 4)
@@ -246,7 +277,8 @@ def _solve(problem, weights, log):
     if not scale_observable:
         warnings.append(f"metric scale not observable ({scale_source}); enter the actor's height_m "
                         "for metric bone lengths")
-    f0 = float(problem.focal[0]) if problem.known_focal else focal_guess(problem)
+    f_prior = None if problem.known_focal else focal_guess(problem)
+    f0 = float(problem.focal[0]) if problem.known_focal else (f_start or f_prior)
     f_init = problem.focal if problem.known_focal else np.full(K, f0)
     cam = CameraModel(K, problem.R, problem.t, problem.focal, problem.principal)
 
@@ -283,12 +315,18 @@ def _solve(problem, weights, log):
     dist0 = [np.mean(np.linalg.norm(Xw[c.keys, c.points[0]] - Xw[c.keys, c.points[1]], axis=-1))
              for c in problem.distance]
     shared0 = np.concatenate([np.log(sf.group_lengths), cam_params, soles0, [sf.log_scale], dist0])
-    energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f0)
+    energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f_prior)
     q0 = initial_q(Xw)
     q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
                                   pose_prior=pose_prior(problem.annotation_sigma_px),
                                   backtrack=FIT_BACKTRACK)
     iterations = res.iterations
+    focal_rounds = None
+    if search_focal:
+        q, s3, X3, res, focal_rounds = refine_focal(
+            energy, q, s3, pose_prior=pose_prior(problem.annotation_sigma_px),
+            inner_iter=FOCAL_INNER_ITERATIONS, backtrack=FIT_BACKTRACK)
+        iterations += res.iterations
     t0 = tick("refine", t0)
 
     # outputs in the spec's world
@@ -350,10 +388,13 @@ def _solve(problem, weights, log):
         "reprojection_px_max": float(np.nanmax(reproj)),
         "scale_source": scale_source,
         "ambiguous_bones": {str(f): b for f, b in ambiguous.items()},
-        "iterations": {"sign_free": sf.iterations, "refine": iterations},
+        "iterations": {"sign_free": sf.iterations, "refine": iterations,
+                       **({} if focal_rounds is None else {"focal_rounds": focal_rounds})},
         "refine_status": res.status,
         "warnings": warnings,
     })
+    if search_focal:
+        diag["_cost"] = float(res.cost)     # for solve_problem's choice of pass; removed there
     if ground_info is not None:
         diag["ground"] = {"mode": ground_info.mode, "contact_places": ground_info.places,
                           "message": ground_info.message}
