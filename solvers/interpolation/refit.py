@@ -14,11 +14,12 @@ apart:
    each end moves to where its own frames and physics put it;
 2. each key pose becomes the mean of the poses its segments gave it;
 3. the segments are solved again holding those key poses, from step 1's
-   motion: the motion is continuous at the keyframes and meets the
-   contacts there, as with held key poses.
+   solution (warm-started as a re-solve is): the motion is continuous at
+   the keyframes and meets the contacts there, as with held key poses.
 
-A segment of step 1 that did not converge gives its ends no vote; a key pose
-no segment moved stays as estimated.  When the refitted key poses contradict
+Step 1 is capped (``FIRST_PASS_MAX_ITER``): a segment that stopped there
+still votes, one that failed does not; a key pose no segment reached stays
+as estimated.  When the refitted key poses contradict
 a contact (``problem.with_key_poses`` raises), the estimates are held
 instead, with a warning.
 """
@@ -45,7 +46,7 @@ VOTING = ("converged", "not_converged")
 
 
 def consensus_key_poses(prob, solutions):
-    """Mean pose at every keyframe over the converged solutions that contain it.
+    """Mean pose at every keyframe over the solutions that contain it (``VOTING`` statuses).
 
     Parameters
     ----------
@@ -55,7 +56,7 @@ def consensus_key_poses(prob, solutions):
     Returns
     -------
     key_q : ndarray (K, 37)
-        ``prob.key_q`` where no converged solution covers a keyframe.
+        ``prob.key_q`` where no voting solution covers a keyframe.
     votes : ndarray of int (K,)
         How many solutions each key pose was averaged over.
     """
