@@ -167,3 +167,27 @@ def test_refit_that_contradicts_a_contact_holds_the_estimates_with_a_warning(mon
     keys = np.array(capture.actors[0].keyframes)
     i = keys - int(a.frames[0])
     assert np.allclose(a.dof_values[i], kr.actors[0].dof_values)    # the estimates, held
+
+
+@pytest.mark.parametrize("after", [1, 4])
+def test_cancel_stops_either_pass(after):
+    """Cancelled after the first segment of step 1 or during step 3: the stage stops
+    (no result), as a held solve does."""
+    import threading
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.log import Cancelled
+    _, capture, truth, kr = make_scene(keyframes=4)
+    stop = threading.Event()
+    seen = []
+
+    def progress(fraction, text=""):
+        if text.startswith("segment"):
+            seen.append(text)
+            if len(seen) >= after:
+                stop.set()
+
+    with pytest.raises(Cancelled):
+        interpolate(capture, _with_sigma(kr), Log(progress=progress, cancel=stop))
+    assert len(seen) >= after
+    if after > 3:                                          # step 1 has three segments
+        assert any("refitted" in t for t in seen)
