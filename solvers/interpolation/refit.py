@@ -12,7 +12,10 @@ apart:
    parallel), its key poses, ends included, priors around the estimates
    (``ActorProblem.soft_segments``, the widths of ``Settings.key_*``), so
    each end moves to where its own frames and physics put it;
-2. each key pose becomes the mean of the poses its segments gave it;
+2. each key pose becomes the mean of the poses its segments gave it, then is
+   fitted to its frame's observations with its feet at the places step 1
+   solved (``solved_places``, ``fit_to_places``: the mean alone does not keep
+   a foot where both segments put it);
 3. the segments are solved again holding those key poses, from step 1's
    solution (warm-started as a re-solve is): the motion is continuous at
    the keyframes and meets the contacts there, as with held key poses.
@@ -28,10 +31,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import names
+from ..skeleton import forward_kinematics
+
 from .init import solve_with_start
 from .layout import Layout, initial_guess
 from .problem import ProblemError, with_key_poses
-from .resolve import WARM_IPOPT
+from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .solve import _run, default_workers, solve_segments
 
 __all__ = ["solve_refit", "consensus_key_poses"]
@@ -43,6 +49,7 @@ __all__ = ["solve_refit", "consensus_key_poses"]
 FIRST_PASS_MAX_ITER = 10
 FIRST_PASS_OBJECTIVE_TOL = 1e-3
 VOTING = ("converged", "not_converged")
+SOLE_TOLERANCE_M = 0.002
 
 
 def consensus_key_poses(prob, solutions):
@@ -90,6 +97,103 @@ def _motion(prob, solutions, key_q):
     for k, f in enumerate(prob.key_frames):
         q[prob.index(f)] = key_q[k]
     return q
+
+
+def solved_places(prob, solutions):
+    """Place of every ground and fixed contact phase, as step 1 solved it.
+
+    A foot's overlapping phases (heel and ball, ``ankle.X`` / ``toe.X``) form one
+    footprint, and all its places are taken from the one voting solution that
+    holds most of the footprint's frames: places from two programs need not fit
+    one rigid foot (the heel's from one segment and the ball's from the next made
+    the ball slide 1-2 cm when the heel lifted).
+
+    Returns
+    -------
+    dict
+        ``("ground" | "fixed", index into prob.ground / prob.fixed) -> xyz (3,)``.
+    """
+    solved = {}           # (kind, i) -> {solution index: xyz}
+    for si, sol in enumerate(solutions):
+        if sol.status not in VOTING or getattr(sol, "targets", None) is None:
+            continue
+        a, b = int(sol.frames[0]), int(sol.frames[-1])
+        for kind, phases, places in (("ground", prob.ground, sol.targets[0]),
+                                     ("fixed", prob.fixed, sol.targets[1])):
+            inside = [i for i, ph in enumerate(phases) if max(ph.start, a) <= min(ph.end, b)]
+            if len(inside) == len(places):
+                for i, x in zip(inside, places):
+                    solved.setdefault((kind, i), {})[si] = np.asarray(x, float)
+    # footprints: ground phases of one side that overlap in time; fixed phases alone
+    side = {i: ph.point[-2:] for i, ph in enumerate(prob.ground)}
+    groups, seen = [], set()
+    for i in range(len(prob.ground)):
+        if i in seen:
+            continue
+        group, todo = [], [i]
+        while todo:
+            g = todo.pop()
+            if g in seen:
+                continue
+            seen.add(g)
+            group.append(("ground", g))
+            pg = prob.ground[g]
+            todo += [h for h, ph in enumerate(prob.ground) if h not in seen and side[h] == side[g]
+                     and max(ph.start, pg.start) <= min(ph.end, pg.end)]
+        groups.append(group)
+    groups += [[("fixed", i)] for i in range(len(prob.fixed))]
+    out = {}
+    for group in groups:
+        frames = {}
+        for key in group:
+            ph = (prob.ground if key[0] == "ground" else prob.fixed)[key[1]]
+            for si in solved.get(key, {}):
+                a, b = int(solutions[si].frames[0]), int(solutions[si].frames[-1])
+                frames[si] = frames.get(si, 0) + min(ph.end, b) - max(ph.start, a) + 1
+        if not frames:
+            continue
+        best = max(frames, key=frames.get)
+        for key in group:
+            if best in solved.get(key, {}):
+                out[key] = solved[key][best]
+    return out
+
+
+def fit_to_places(prob, capture_actor, key_q, places):
+    """Each key pose fitted to its frame's observations with its contact points at
+    ``places`` (``solved_places``), the bone lengths held.
+
+    The mean of two segments' end poses does not keep a foot where both put it:
+    a ball held at the place one segment solved and a heel at another's slid
+    1-2 cm when the heel lifted (the generated walk of tools/demo.py).
+    """
+    out = key_q.copy()
+    for k, f in enumerate(prob.key_frames):
+        contacts = []
+        for kind, phases in (("ground", prob.ground), ("fixed", prob.fixed)):
+            for i, ph in enumerate(phases):
+                if ph.start <= f <= ph.end and (kind, i) in places:
+                    contacts.append((names.POINT_INDEX[ph.point], places[(kind, i)]))
+        obs = _frame_observations(capture_actor, int(f), prob.settings)
+        if not contacts or not obs:
+            continue
+        i = prob.index(f)
+        cam = (prob.cam_R[i], prob.cam_t[i], float(prob.cam_f[i]), prob.cam_c[i])
+        q, _ = fit_key_pose(key_q[k], prob.lengths, cam, obs, contacts)
+        # a sole the fit put into the floor is held on it (the fit has no inequalities;
+        # measured: 15 mm into the floor on the DeepMimic walk without this)
+        X = forward_kinematics(q, prob.lengths)
+        held = {j for j, _ in contacts}
+        sunk = []
+        for point in names.FOOT_CONTACT_POINTS:
+            j = names.POINT_INDEX[point]
+            h = prob.sole_height(point)
+            if j not in held and X[j, 2] < h - SOLE_TOLERANCE_M:
+                sunk.append((j, np.array([X[j, 0], X[j, 1], h])))
+        if sunk:
+            q, _ = fit_key_pose(q, prob.lengths, cam, obs, contacts + sunk)
+        out[k] = q
+    return out
 
 
 def _held_start(loose, held, i, first, q_i):
@@ -156,6 +260,7 @@ def solve_refit(prob, capture_actor, log, physics=True):
     loose = replace(prob, soft_segments=True, settings=first_settings)
     first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
     key_q, votes = consensus_key_poses(prob, first)
+    key_q = fit_to_places(prob, capture_actor, key_q, solved_places(prob, first))
     try:
         held = with_key_poses(prob, capture_actor, key_q)
     except ProblemError as e:

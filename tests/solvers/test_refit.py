@@ -191,3 +191,44 @@ def test_cancel_stops_either_pass(after):
     assert len(seen) >= after
     if after > 3:                                          # step 1 has three segments
         assert any("refitted" in t for t in seen)
+
+
+def test_a_footprint_takes_its_places_from_one_program():
+    """Heel and ball of one foot overlapping in time get their places from the same
+    segment (the one holding most of their frames), so they fit one rigid foot."""
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.refit import solved_places
+    from solvers.interpolation.transcription import SegmentSolution
+    _, capture, truth, kr = make_scene(keyframes=4)
+    prob = pr.build_problem(capture, kr, "athlete")
+    sols = []
+    for i in range(prob.n_segments):
+        a, b = prob.segment_frames(i)
+        inside = [ph for ph in prob.ground if max(ph.start, a) <= min(ph.end, b)]
+        places = [np.array([float(i), 0.0, 0.0]) for _ in inside]      # x = the segment's index
+        sols.append(SegmentSolution(frames=np.arange(a, b + 1), status="converged",
+                                    targets=(places, [], [])))
+    places = solved_places(prob, sols)
+    assert set(places) == {("ground", i) for i in range(len(prob.ground))}
+    for i, ph in enumerate(prob.ground):
+        partners = [h for h, other in enumerate(prob.ground) if other.point[-2:] == ph.point[-2:]
+                    and max(other.start, ph.start) <= min(other.end, ph.end)]
+        assert all(places[("ground", h)][0] == places[("ground", i)][0] for h in partners)
+    # a failed segment gives no place
+    sols[0].status = "failed"
+    assert all(v[0] != 0.0 for v in solved_places(prob, sols).values())
+
+
+def test_feet_stay_put_with_the_keyframe_stage_key_poses():
+    """The whole default path (keyframe stage, then refit): the contacts do not slide and
+    the soles do not sink, where the mean of two segments' key poses alone slid 1 mm on
+    this jump and 3-6 mm with the place of each phase from a different segment."""
+    from solvers import stages
+    for motion in ("jump", "walk"):
+        doc, capture, truth, _ = make_scene(motion=motion, keyframes=4)
+        kr = stages.get_stage("keyframes")(capture, Log())
+        result, _ = solve(capture, kr)
+        d = result.actors[0].diagnostics
+        assert result.actors[0].converged, d["message"]
+        assert d["contact_slide_mm_mean"] < 0.5, motion
+        assert d["ground_penetration_mm_max"] < 1.0, motion
