@@ -132,15 +132,15 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
         items=[('AUTO', "Refitted",
                 "Each segment is first solved with its key poses as soft targets, each key pose "
                 "then moved to where its two segments put it and held: no kinks at the keyframes "
-                "(measured on walking: ground force error 61 % instead of 140 % of body weight, "
-                "contact slide 0.5 instead of 2.1 mm on the demo jump), 1.4 to 2 times the time of "
+                "(measured on walking: ground force error 64 % instead of 140 % of body weight, "
+                "contact slide 0.03 instead of 2.1 mm on the demo jump), 1.4 to 2 times the time of "
                 "Held. Exact key poses (Point Precision 0) are held"),
                ('HELD', "Held", "The key poses are held exactly and the segments between them "
                 "are solved apart, in parallel (fastest; the paper's method)"),
                ('REFINED', "Refitted, Smooth Forces",
                 "Refitted, and the contact forces are kept from jumping between frames (measured "
-                "on walking: 7.9 % instead of 61 % of body weight error); landings from a flight "
-                "keep their impact, but contacts may slide more")],
+                "on walking: 7.5 % instead of 64 % of body weight error); landings from a flight "
+                "keep their impact; the fit to the images is a little looser")],
         description="How the physics treats the key poses")
     show_overlay: BoolProperty(
         name="Skeleton Overlay", default=True,

@@ -99,8 +99,8 @@ class Settings:
         key pose then the mean of what its segments made of it, the
         segments solved again holding those (``refit.py``; on the OpenSim
         walk with the keyframe stage's key poses: vertical GRF error 140 ->
-        61 % body weight, 7.9 % with ``force_rate_weight = 15``, 3D error
-        9.0 -> 7.3 cm; 1.4-2x the time of ``hard``).  ``soft``: the
+        64 % body weight, 7.5 % with ``force_rate_weight = 15``, 3D error
+        9.0 -> 7.1 cm; 1.4-2x the time of ``hard``).  ``soft``: the
         whole clip one program, every key pose a set of unknowns shared by
         the frames on both sides, pulled towards the given pose with the
         widths below, the velocity continuous across keyframes (7.0 % with
