@@ -482,12 +482,7 @@ class ActorProblem:
         interior = [(int(self.key_frames[k]) - a, self.key_q[k].copy()) for k in range(ka + 1, kb)]
 
         def clip(phases):
-            out = []
-            for ph in phases:
-                s, e = max(ph.start, a), min(ph.end, b)
-                if s <= e:
-                    out.append(replace(ph, start=s, end=e))
-            return out
+            return clip_phases(phases, a, b)
 
         soft = self.settings.key_poses == "soft" or self.soft_segments
         prior = [(int(self.key_frames[k]) - a, self.key_q[k].copy(), self.key_information(k))
@@ -796,6 +791,16 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
                         distance, flights, settings, warnings)
+
+
+def clip_phases(phases, a, b):
+    """The phases that overlap frames ``a..b``, cut to them (the same kinds, in order)."""
+    out = []
+    for ph in phases:
+        s, e = max(ph.start, a), min(ph.end, b)
+        if s <= e:
+            out.append(replace(ph, start=s, end=e))
+    return out
 
 
 def with_key_poses(prob, capture_actor, key_q):

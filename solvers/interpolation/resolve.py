@@ -39,7 +39,7 @@ from ..log import Cancelled
 from ..skeleton import DOF_LOWER, DOF_NAMES, DOF_UPPER, N_DOFS, forward_kinematics
 from . import framemodel
 from .layout import Layout, initial_guess
-from .problem import SOURCES, ProblemError, Settings, build_problem
+from .problem import SOURCES, ProblemError, Settings, build_problem, clip_phases
 
 __all__ = ["ResolveInputError", "resolve", "resolve_actor", "segments_overlapping",
            "fit_key_pose", "warm_start_vector", "previous_keyframes", "WARM_IPOPT"]
@@ -302,12 +302,7 @@ def _restrict(prob, a, b):
     keep = (prob.key_frames >= a) & (prob.key_frames <= b)
 
     def clip(phases):
-        out = []
-        for ph in phases:
-            s, e = max(ph.start, a), min(ph.end, b)
-            if s <= e:
-                out.append(replace(ph, start=s, end=e))
-        return out
+        return clip_phases(phases, a, b)
 
     flights = [(max(s, a), min(e, b)) for s, e in prob.flights if max(s, a) <= min(e, b)]
     return replace(prob, frames=prob.frames[ia:ib].copy(), key_frames=prob.key_frames[keep].copy(),
