@@ -122,7 +122,7 @@ def build_parser():
                         "hard: the key poses are held exactly and the segments between them solved "
                         "apart, in parallel; refit: each segment first solved with its key poses as "
                         "priors, each key pose then moved to the mean of its segments' and held "
-                        "(better forces and contacts from estimated key poses, 1.4-2x the time); "
+                        "(better forces and contacts from estimated key poses, about 1.5x the time); "
                         "soft: the key poses solved with the whole motion in one program (slowest)")
     r.add_argument("--force-rate", type=float, default=None, metavar="W",
                    help="weight of the penalty on how fast the total contact force changes (default "

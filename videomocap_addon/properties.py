@@ -133,7 +133,7 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                 "Each segment is first solved with its key poses as soft targets, each key pose "
                 "then moved to where its two segments put it and held: no kinks at the keyframes "
                 "(measured on walking: ground force error 64 % instead of 140 % of body weight, "
-                "contact slide 0.03 instead of 2.1 mm on the demo jump), 1.4 to 2 times the time of "
+                "contact slide 0.03 instead of 2.1 mm on the demo jump), about 1.5 times the time of "
                 "Held. Exact key poses (Point Precision 0) are held"),
                ('HELD', "Held", "The key poses are held exactly and the segments between them "
                 "are solved apart, in parallel (fastest; the paper's method)"),

@@ -100,9 +100,9 @@ class Settings:
         segments solved again holding those (``refit.py``; on the OpenSim
         walk with the keyframe stage's key poses: vertical GRF error 140 ->
         64 % body weight, 7.5 % with ``force_rate_weight = 15``, 3D error
-        9.0 -> 7.1 cm; 1.4-2x the time of ``hard``).  ``soft``: the
-        whole clip one program, every key pose a set of unknowns shared by
-        the frames on both sides, pulled towards the given pose with the
+        9.0 -> 7.1 cm; about 1.5x the time of ``hard``: 2.9 against 1.9 s
+        on 100 frames).  ``soft``: the whole clip one program, every key
+        pose a set of unknowns shared by the frames on both sides, pulled towards the given pose with the
         widths below, the velocity continuous across keyframes (7.0 % with
         the force rate, one sequential program: several times slower than
         ``refit``).  A soft program that fails is solved again hard, with a

@@ -115,7 +115,7 @@ def solved_places(prob, solutions):
     """
     solved = {}           # (kind, i) -> {solution index: xyz}
     for si, sol in enumerate(solutions):
-        if sol.status not in VOTING or getattr(sol, "targets", None) is None:
+        if sol.status not in VOTING:
             continue
         a, b = int(sol.frames[0]), int(sol.frames[-1])
         for kind, phases, places in (("ground", prob.ground, sol.targets[0]),
@@ -205,7 +205,7 @@ def _held_start(loose, held, i, first, q_i):
     """
     a, b = held.segment_frames(i)
     sol = next((s for s in first if int(s.frames[0]) == a and int(s.frames[-1]) == b), None)
-    if sol is None or sol.status not in VOTING or getattr(sol, "x", None) is None:
+    if sol is None or sol.status not in VOTING:
         return None
     seg_h, seg_s = held.segment(i), loose.segment(i)
     lay_h, lay_s = Layout(seg_h, held.dt, held.settings), Layout(seg_s, loose.dt, loose.settings)
@@ -254,9 +254,8 @@ def solve_refit(prob, capture_actor, log, physics=True):
     """
     # no velocity pass in step 1: its ends are about to move
     first_settings = replace(prob.settings, continuity="position",
-                             max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER))
-    if FIRST_PASS_OBJECTIVE_TOL is not None:
-        first_settings = replace(first_settings, objective_tol=FIRST_PASS_OBJECTIVE_TOL)
+                             max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER),
+                             objective_tol=FIRST_PASS_OBJECTIVE_TOL)
     loose = replace(prob, soft_segments=True, settings=first_settings)
     first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
     key_q, votes = consensus_key_poses(prob, first)

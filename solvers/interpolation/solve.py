@@ -57,10 +57,10 @@ def _cancelled():
     return _CANCEL is not None and _CANCEL.is_set()
 
 
-def _work(prob, index, physics, q_init, x_init=None, ends=(None, None), ipopt_options=None):
-    return solve_segment(prob, prob.segment(index), q_init=q_init, cancel=_cancelled,
-                         physics=physics, x_init=x_init, end_velocities=ends,
-                         ipopt_options=None if ipopt_options is None else dict(ipopt_options))
+def _work(prob, index, physics, q_init, x_init=None, ends=(None, None), ipopt_options=None, cancel=None):
+    """One job of ``_run``: segment ``index`` (in a worker, ``cancel`` is the pool's event)."""
+    return solve_segment(prob, prob.segment(index), q_init=q_init, cancel=cancel or _cancelled,
+                         physics=physics, x_init=x_init, end_velocities=ends, ipopt_options=ipopt_options)
 
 
 def _warm_functions(prob):
@@ -228,7 +228,7 @@ def _run(prob, jobs, workers, log, label):
     if workers == 1 or total == 1:
         for k, (i, args) in enumerate(jobs):
             log.check_cancelled()
-            sol = _work_local(prob, i, args, log.cancelled)
+            sol = _work(prob, i, *args, cancel=log.cancelled)
             results[i] = sol
             if sol.status == "cancelled":
                 raise Cancelled("cancelled by the user")
@@ -255,16 +255,6 @@ def _run(prob, jobs, workers, log, label):
         if event.is_set():
             raise Cancelled("cancelled by the user")
     return results
-
-
-def _work_local(prob, i, args, cancel):
-    physics, q_init = args[0], args[1]
-    x_init = args[2] if len(args) > 2 else None
-    ends = args[3] if len(args) > 3 else (None, None)
-    ipopt_options = args[4] if len(args) > 4 else None
-    return solve_segment(prob, prob.segment(i), q_init=q_init, cancel=cancel, physics=physics,
-                         x_init=x_init, end_velocities=ends,
-                         ipopt_options=None if ipopt_options is None else dict(ipopt_options))
 
 
 def velocity_jumps(prob, solutions):
