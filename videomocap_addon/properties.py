@@ -138,9 +138,10 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                ('HELD', "Held", "The key poses are held exactly and the segments between them "
                 "are solved apart, in parallel (fastest; the paper's method)"),
                ('REFINED', "Refitted, Smooth Forces",
-                "Refitted, and the contact forces are kept from jumping between frames (measured "
-                "on walking: 7.5 % instead of 64 % of body weight error); landings from a flight "
-                "keep their impact; the fit to the images is a little looser")],
+                "Refitted, and the contact forces are kept from jumping between frames, a foot "
+                "may touch down or lift a frame off its marked contact (measured on walking: "
+                "3.7 % instead of 64 % of body weight error); landings from a flight keep their "
+                "impact; the fit to the images is a little looser")],
         description="How the physics treats the key poses")
     show_overlay: BoolProperty(
         name="Skeleton Overlay", default=True,

@@ -40,6 +40,11 @@ _P = names.POINT_INDEX
 N_D = N_DOFS
 # contact row kinds
 _POINT, _HEIGHT, _LINE, _DIST, _ABOVE = 0, 1, 2, 3, 4
+# a soft contact end: the objective pays this x (sole gap, m) x (the point's vertical force,
+# m g).  A penalty, not a constraint row: as a row (gap x force <= eps) IPOPT declared
+# generated walks infeasible (complementarity rows have no constraint qualification).
+# 1e4 and 1e5 made table 1 with estimated key poses worse (the jump 8.97, 16.7 cm)
+COMPL_WEIGHT = 1e3
 # contact rows are multiplied by this, so one tolerance (a fraction of m g for the root
 # rows) reads as a tenth of it in metres for the contacts: 1e-3 -> 0.1 mm
 CONTACT_SCALE = 10.0
@@ -170,19 +175,34 @@ class Oracle:
         rows = []   # (kind, t, point j, comp, phase i, phase i2 / point j2, fixed?)
         # hard key poses: the end frames' poses are constants, their contacts unenforceable
         lo_t, hi_t = (0, n - 1) if lay.soft else (1, n - 2)
-        # soft key poses, a ball whose place is unknown: the heel-ball line leaves the place
-        # free along the line, so at one frame of each double support the ball keeps all three
-        # coordinates (one such frame: at two the rigid heel-ball distance makes the rows
-        # dependent).  Not with hard key poses: measured on the run of table 1 (places no
-        # keyframe fixes) the slide fell from 1.9 to 0.5 mm but the segment no longer converged
-        # in 150 iterations.
+        # a ball whose place is unknown: the heel-ball line leaves the place free along the
+        # line, so at one frame of each double support the ball keeps all three coordinates
+        # (one such frame: at two the rigid heel-ball distance makes the rows dependent).
+        # Measured on the run of table 1 (hard key poses, places no keyframe fixes): the slide
+        # 2.37 -> 0.50 mm, the ball no longer 12 mm off its place in double support; it
+        # converges (21 iterations from the propagated start; an earlier measurement, before
+        # that start, did not converge in 150).
         pinned = set()
+        soft = self._soft_end_frames()
+        compl = []
         for (t, point), i in sorted(active.items()):
             if not lo_t <= t <= hi_t:
                 continue
             heel = "ankle" + point[3:]
-            free_place = lay.soft and lay.ground_target[i] is not None
-            if point.startswith("toe") and (t, heel) in active and free_place and i not in pinned:
+            free_place = lay.ground_target[i] is not None
+            if (t, point) in soft:
+                # a soft end: the point keeps its place on the floor plane but may be above it,
+                # where it may not push (the objective's COMPL_WEIGHT term): a labelled contact
+                # that begins or ends a frame off.  Beside a held heel a ball keeps the heel-ball
+                # line only (its x and y held too fix the foot's pitch: measured infeasible when
+                # the two places came from different key poses)
+                if point.startswith("toe") and (t, heel) in active and (t, heel) not in soft:
+                    rows.append((_LINE, t, _P[point], 0, i, active[(t, heel)], 0))
+                else:
+                    rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
+                rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
+                compl.append((t, _P[point]))
+            elif point.startswith("toe") and (t, heel) in active and free_place and i not in pinned:
                 pinned.add(i)
                 rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
             elif point.startswith("toe") and (t, heel) in active:
@@ -206,6 +226,18 @@ class Oracle:
         self.n_contact = len(R)
         self.sole_of_row = np.array([self.prob.sole_height(names.POINTS[j]) for j in self.cr_j])
         self.above_rows = np.flatnonzero(self.cr_kind == _ABOVE)
+        # soft ends' (frame, point) and the x indices of the point's friction-cone
+        # coefficients there (a ball's with its toe tip's): its vertical force is m g x their sum
+        self.compl_t = np.array([t for t, _ in compl], np.int64)
+        self.compl_j = np.array([j for _, j in compl], np.int64)
+        self.compl_h = np.array([self.prob.sole_height(names.POINTS[j]) for j in self.compl_j])
+        cols = []
+        for t, j in compl:
+            point = names.POINTS[j]
+            apply = [framemodel.APPLY_POINTS.index(point)]
+            apply += [framemodel.APPLY_POINTS.index(tip) for tip, toe in framemodel.TIP_OF.items() if toe == point]
+            cols.append(np.concatenate([lay.beta_idx[t, a] for a in apply]))
+        self.compl_beta = cols
         # interior key poses: q_d(t) = key, linear in the controls (rows after the contacts)
         kr, kc, kv, kq = [], [], [], []
         row = 0
@@ -225,6 +257,38 @@ class Oracle:
         self.key_vals = np.array(kv, float)
         self.key_spec = kq
         self.ng = 6 * n + self.n_contact + self.n_key
+
+    def _soft_end_frames(self):
+        """(t, point) of the first and last frames of ground phases, ``Settings.soft_ends_s()``
+        long (at least one frame of the phase stays held).
+
+        The phases are the whole clip's: a phase that ends at this segment's last frame (a
+        keyframe) softens the frames before it.  Only weight transfers: a take-off or a landing
+        (no other contact on the far side of the end) keeps its ends held (measured: soft, the
+        jump of table 1 went from 2.97 to 3.24 cm).
+        """
+        seg, lay, prob = self.seg, self.lay, self.prob
+        width = self.s.soft_ends_s()
+        out = set()
+        if width <= 0:
+            return out
+        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
+        first, last = int(prob.frames[0]), int(prob.frames[-1])
+        k = max(1, int(np.ceil(width / lay.dt - 1e-9)))
+        touching = np.zeros(len(prob.frames), bool)
+        for ph in list(prob.ground) + list(prob.fixed):
+            touching[prob.index(ph.start):prob.index(ph.end) + 1] = True
+        for ph in prob.ground:
+            if ph.end < f0 or ph.start > f1:
+                continue
+            m = min(k, (ph.end - ph.start) // 2)
+            if m < 1:
+                continue
+            if first < ph.start and f0 <= ph.start and touching[prob.index(ph.start) - 1]:
+                out.update((f - f0, ph.point) for f in range(ph.start, ph.start + m) if f <= f1)
+            if ph.end < last and ph.end <= f1 and touching[prob.index(ph.end) + 1]:
+                out.update((f - f0, ph.point) for f in range(ph.end - m + 1, ph.end + 1) if f >= f0)
+        return out
 
     def targets(self, x):
         """Contact places (ground, fixed) and distances, knowns and unknowns."""
@@ -606,11 +670,23 @@ class Oracle:
         Q = c["Q"]
         forces = x[lay.n_ctrl:lay.n_ctrl + lay.n_force]
         dx = x[lay.n_ctrl + lay.n_force:] - self.x_target0
-        return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2))
+        return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2)) + self._compl_value(x, c)
                 + self.w_acc * float(np.sum(Q[2] ** 2))
                 + self.w_prior * float(np.sum((Q[0] - self.q_prior) ** 2))
                 + self.w_force * float(forces @ forces) + self.w_target * float(dx @ dx)
                 + self.key_prior_value(x)[0])
+
+    def _compl_parts(self, x, c):
+        """Soft ends: sole gaps (m) and vertical forces (m g), per (frame, point)."""
+        gap = c["P"][self.compl_t, self.compl_j, 2] - self.compl_h
+        force = np.array([x[cols].sum() for cols in self.compl_beta])
+        return gap, force
+
+    def _compl_value(self, x, c):
+        if not len(self.compl_t):
+            return 0.0
+        gap, force = self._compl_parts(x, c)
+        return COMPL_WEIGHT * float(gap @ force)
 
     def g(self, x):
         c = self.evaluate(x)
@@ -633,10 +709,16 @@ class Oracle:
         gz[:, 0, :N_D] = np.einsum("ti,tij->tj", c["img_g"].reshape(n, 36), c["J_proj"])
         if self.w_torque:
             gz[:, 0, :] += 2.0 * self.w_torque * np.einsum("ti,tij->tj", c["u"], c["J_u"])
+        if len(self.compl_t):
+            gap, force = self._compl_parts(x, c)
+            np.add.at(gz[:, 0, :N_D], self.compl_t, COMPL_WEIGHT * force[:, None]
+                      * c["J_P"][self.compl_t, 3 * self.compl_j + 2])
         gw = self._z_to_window(gz)[:, 0, :]
         grad = np.zeros(lay.nx)
         m = lay.win_x >= 0
         np.add.at(grad, lay.win_x[m], gw[m])
+        for cols, g_ in zip(self.compl_beta, gap if len(self.compl_t) else ()):
+            grad[cols] += COMPL_WEIGHT * g_
         Q = c["Q"]
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             gC = (2 * self.w_acc * (B2.T @ Q[2][:, dofs])

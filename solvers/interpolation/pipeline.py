@@ -38,6 +38,7 @@ from ..skeleton import ACTUATED_DOF_NAMES, DOF_NAMES, forward_kinematics
 from ..skeleton import rotations as rot
 from ..skeleton.kinematics import root_rotation
 from . import framemodel
+from .force_spikes import force_spikes
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
 from .resimulate import resimulate
@@ -166,6 +167,15 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     result = _assemble(prob, solutions, report, keyframe_result.actor(name),
                        {"build": t_build, "solve": t_solve, "resimulation": t_resim})
     result.diagnostics["timings_s"]["interpolation"] = round(time.perf_counter() - t0, 3)
+    spikes = result.diagnostics["contact_force_spike_frames"]
+    if spikes:
+        shown = ", ".join(str(f) for f in spikes[:6]) + (", ..." if len(spikes) > 6 else "")
+        smooth = ("raise the force rate" if prob.settings.force_rate_weight else
+                  "solve with Key Poses > Refitted, Smooth Forces (command line: --force-rate 15)")
+        log.warning(f"actor {name!r}: the vertical contact force jumps to up to "
+                    f"{result.diagnostics['contact_force_spike_bw_max']:.1f} body weights in single frames "
+                    f"({shown}), next to contact changes: those frames' forces and torques are not "
+                    f"estimates to rely on; for smooth forces {smooth}")
     result.diagnostics["warnings"] = list(prob.warnings) + [
         t for lv, t in log.messages[n_messages:] if lv == "WARNING"]
     d = result.diagnostics
@@ -384,6 +394,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
                        f"{s.max_reprojection_px:g}); check the contacts there (a missed or extra contact, "
                        "a flight too long) or add a keyframe inside")
     jumps = velocity_jumps(prob, solutions)
+    spikes, spike_bw = _force_spikes(prob, solutions)
     diagnostics = {
         "reprojection_px_mean": mean_px,
         "reprojection_px_per_frame": [None if not np.isfinite(v) else round(float(v), 4) for v in per_frame],
@@ -393,6 +404,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
         "ground_penetration_mm_max": pen_mm,
         "flight_com_acceleration_error_max": _flight_com_error(prob, q),
         "velocity_jump_at_keyframes_max": max(jumps, default=0.0),
+        "contact_force_spike_frames": spikes,
+        "contact_force_spike_bw_max": spike_bw,
         "status": status,
         "message": message,
         "segments": seg_diags,
@@ -409,6 +422,17 @@ def _assemble(prob, solutions, report, key_actor, timings):
                        {b: float(l) for b, l in zip(names.BONES, prob.lengths)},
                        list(DOF_NAMES), q, list(ACTUATED_DOF_NAMES), u,
                        _contact_forces(prob, solutions, X), diagnostics, extra)
+
+
+def _force_spikes(prob, solutions):
+    """Frames (numbers) of one-frame vertical force spikes and the largest, in body weights."""
+    forces = _stitch(prob, solutions, "forces")                # (F, 6, 3) N
+    vertical = forces[:, :, 2].sum(axis=1) / (prob.mass_kg * G)
+    touching = np.zeros(len(prob.frames), bool)
+    for ph in list(prob.ground) + list(prob.fixed):
+        touching[prob.index(ph.start):prob.index(ph.end) + 1] = True
+    idx = force_spikes(vertical, touching)
+    return [int(prob.frames[i]) for i in idx], round(float(max((vertical[i] for i in idx), default=0.0)), 2)
 
 
 def _key_timings(key_actor):

@@ -44,6 +44,9 @@ FOOT_POINTS = names.FOOT_CONTACT_POINTS          # ankle.L, toe.L, ankle.R, toe.
 _P = names.POINT_INDEX
 G = 9.81
 KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
+# the soft contact ends the force rate comes with (Settings.contact_soft_ends_s = None)
+SOFT_ENDS_WITH_FORCE_RATE_S = 0.03
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -87,6 +90,24 @@ class Settings:
         landings are impulsive (with 15 the CMU and DeepMimic jumps' joint
         error rose to 9.6 cm); 15 took the OpenSim walk with soft key poses
         from 66 to 6.8 % body weight.
+    contact_soft_ends_s : float or None
+        How long (s, at least one frame) the first and last frames of a ground
+        contact that hands the weight over (another contact holds on the far
+        side: a heel strike, a heel or toe lifting) are soft: the point keeps
+        its place on the floor plane but may be above the floor, and there it
+        may not push (the objective pays ``oracle.COMPL_WEIGHT`` x sole gap x
+        vertical force).  Marked contacts begin and end a frame or two off (the
+        benchmarks' detected ones too: a heel 11-19 mm above the floor in the
+        first frame of its contact on the OpenSim walk), and a point held on
+        the floor there pulls the body down.  Take-offs and landings stay held.
+        None (default): 0.03 s (one frame at 30 fps, two at 60) when the force
+        rate is on, else 0.  Measured (docs/design/interpolation.md, "Soft
+        contact ends"): with the force rate 15 the OpenSim walk's vertical GRF
+        error 7.5 -> 3.7 % body weight, table 1 with estimated key poses about
+        the same over three noise seeds; without it table 1 with true key poses
+        gains (CMU 3.25 -> 3.14, walk 5.49 -> 4.72 cm) but the estimated key
+        poses lose on two of nine motion-seeds (the DeepMimic walk on seed 1 then
+        ends ``contact_off_floor``).
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images
@@ -185,6 +206,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     force_rate_weight: float = 0.0
+    contact_soft_ends_s: object = None
     start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "auto"
@@ -206,6 +228,13 @@ class Settings:
     max_flight_s: float = 1.0
     max_contact_height_m: float = 0.06
     max_reprojection_px: float = 15.0
+
+    def soft_ends_s(self):
+        """``contact_soft_ends_s`` resolved: its value, or for None 0.03 s with the force
+        rate on and 0 without."""
+        if self.contact_soft_ends_s is None:
+            return SOFT_ENDS_WITH_FORCE_RATE_S if self.force_rate_weight > 0 else 0.0
+        return float(self.contact_soft_ends_s)
 
     def for_key_poses(self, key_pose_sigma):
         """These settings for key poses of uncertainty ``key_pose_sigma``.
@@ -240,6 +269,9 @@ class Settings:
                   ("torque_weight", self.torque_weight >= 0),
                   ("accel_weight", self.accel_weight >= 0), ("force_weight", self.force_weight >= 0),
                   ("force_rate_weight", self.force_rate_weight >= 0),
+                  ("contact_soft_ends_s", self.contact_soft_ends_s is None or (
+                      isinstance(self.contact_soft_ends_s, (int, float))
+                      and 0 <= float(self.contact_soft_ends_s) < float("inf"))),
                   ("fine_frames_per_control", self.fine_frames_per_control > 0),
                   ("coarse_frames_per_control", self.coarse_frames_per_control > 0),
                   ("max_iter", self.max_iter >= 1), ("tol", self.tol > 0),

@@ -211,8 +211,9 @@ def test_jump_forces_carry_the_body(jump):
     for cf in a.contact_forces:
         assert cf.point in names.FOOT_CONTACT_POINTS
         total[cf.frames - a.frames[0]] += cf.force
-        assert np.all(cf.force[:, 2] >= -1e-6)                  # the ground pushes, never pulls
-        assert np.all(np.abs(cf.position[:, 2]) < 1e-3)         # applied on the floor
+        assert np.all(cf.force[:, 2] >= -1e-4)                  # the ground pushes, never pulls (0.1 mN)
+        # applied on the floor, or (a soft contact end above it) pushing next to nothing
+        assert np.all((np.abs(cf.position[:, 2]) < 1e-3) | (cf.force[:, 2] < 0.01 * mg))
     for sol in sols:
         tau = dynamics.inverse_dynamics(sol.q, sol.qd, sol.qdd, prob.lengths, prob.params)
         force = sol.forces.sum(axis=1)
@@ -220,6 +221,15 @@ def test_jump_forces_carry_the_body(jump):
         rows = sol.frames[:-1] - a.frames[0]
         assert np.allclose(total[rows], force[:-1], atol=1e-6 * mg)
     assert total[:, 2].max() > 1.2 * mg                        # the push-off
+    # the one-frame spikes the diagnostics report are those of the result's own forces
+    from solvers.interpolation.force_spikes import force_spikes
+    touching = np.zeros(len(a.frames), bool)
+    for cf in a.contact_forces:
+        touching[cf.frames - a.frames[0]] = True
+    spikes = [int(a.frames[i]) for i in force_spikes(total[:, 2] / mg, touching)]
+    assert a.diagnostics["contact_force_spike_frames"] == spikes
+    warned = any("single frames" in w for w in a.diagnostics["warnings"])
+    assert warned == bool(spikes)
     assert a.torque_names == list(ACTUATED_DOF_NAMES)
     assert a.dof_names == list(DOF_NAMES)
     assert np.all(np.isfinite(a.torque_values)) and np.abs(a.torque_values).max() > 10.0
@@ -357,7 +367,10 @@ def test_contact_without_keyframe_is_placed_from_the_images():
         i0, i1 = ph.start - int(a.frames[0]), ph.end - int(a.frames[0]) + 1
         p = a.joints_world[i0:i1, P[ph.point]]
         assert np.ptp(p[:, 0]) < 2e-3 and np.ptp(p[:, 1]) < 2e-3          # stationary
-        assert np.allclose(p[:, 2], prob.sole_height(ph.point), atol=1e-3)   # on the floor
+        h = prob.sole_height(ph.point)
+        # on the floor (with soft contact ends, Settings.contact_soft_ends_s, a weight
+        # transfer's first and last frames may be above it)
+        assert np.allclose(p[1:-1, 2], h, atol=1e-3) and np.all(p[:, 2] > h - 1e-3)
         true = truth.points[ph.start - 1:ph.end, P[ph.point]]
         assert np.linalg.norm(p.mean(0)[:2] - true.mean(0)[:2]) < 0.08
 

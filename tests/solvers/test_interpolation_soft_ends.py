@@ -1,0 +1,154 @@
+"""Soft contact ends (``Settings.contact_soft_ends_s``): a labelled weight transfer whose
+first or last frames may find the foot point above the floor, where it cannot push."""
+
+import numpy as np
+import pytest
+
+from solvers import names
+from solvers.formats import parse_capture
+from solvers.log import Log
+
+pytestmark = pytest.mark.usefixtures("private_function_cache")
+
+SOFT = 0.1          # s: two frames at the scenes' 15 fps
+
+
+def scene(motion="walk", fps=15.0, keyframes=3, seed=0):
+    from solvers.interpolation.reference import keyframe_result_from_truth
+    from solvers.scenes.cameras import static_camera
+    from solvers.scenes.capture_builder import make_capture
+    from solvers.scenes.motions import procedural_jump, procedural_walk
+    m = procedural_jump(fps=fps) if motion == "jump" else procedural_walk(fps=fps, steps=2)
+    doc, truth = make_capture(m, static_camera(m), keyframes=keyframes, noise_px=0.0,
+                              track_noise_px=1.0, seed=seed)
+    capture = parse_capture(doc)
+    return capture, truth, keyframe_result_from_truth(capture, truth)
+
+
+def oracle(prob, j):
+    from solvers.interpolation.layout import Layout
+    from solvers.interpolation.oracle import Oracle
+    seg = prob.segment(j)
+    lay = Layout(seg, prob.dt, prob.settings)
+    return seg, lay, Oracle(prob, seg, lay)
+
+
+def touching(prob):
+    out = np.zeros(len(prob.frames), bool)
+    for ph in list(prob.ground) + list(prob.fixed):
+        out[prob.index(ph.start):prob.index(ph.end) + 1] = True
+    return out
+
+
+@pytest.mark.parametrize("motion", ["walk", "jump"])
+def test_only_weight_transfers_get_soft_ends(motion):
+    """A walk hands its weight from foot to foot and heel to ball; a jump's heels lift
+    before the balls do (soft), but the take-off and landing frames stay held."""
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.oracle import _ABOVE, _HEIGHT
+    capture, truth, kr = scene(motion, keyframes=3 if motion == "walk" else 4)
+    prob = pr.build_problem(capture, kr, "athlete", pr.Settings(contact_soft_ends_s=SOFT))
+    on = touching(prob)
+    k = int(np.ceil(SOFT / prob.dt - 1e-9))
+    found = 0
+    for j in range(prob.n_segments):
+        seg, lay, orc = oracle(prob, j)
+        soft = orc._soft_end_frames()
+        found += len(soft)
+        f0 = int(seg.frames[0])
+        for t, point in soft:
+            f = f0 + t
+            ph = next(p for p in prob.ground if p.point == point and p.start <= f <= p.end)
+            near_start = f < ph.start + k and ph.start > prob.frames[0] and on[prob.index(ph.start) - 1]
+            near_end = f > ph.end - k and ph.end < prob.frames[-1] and on[prob.index(ph.end) + 1]
+            assert near_start or near_end, (f, ph)
+        # each soft frame: a floor row and a gap x force term, no height row
+        kinds = {(int(t), int(jp), int(kd)) for t, jp, kd in zip(orc.cr_t, orc.cr_j, orc.cr_kind)}
+        terms = set(zip(orc.compl_t.tolist(), orc.compl_j.tolist()))
+        for t, point in soft:
+            if not 0 < t < seg.n - 1:
+                continue
+            jp = names.POINT_INDEX[point]
+            assert (t, jp, _ABOVE) in kinds and (t, jp) in terms
+            assert (t, jp, _HEIGHT) not in kinds
+    assert found > 0
+    flight = [i for i in range(1, len(on)) if on[i - 1] and not on[i]]
+    if motion == "jump":
+        assert flight                                  # and its last contact frames are held:
+        for j in range(prob.n_segments):
+            seg, lay, orc = oracle(prob, j)
+            for t, point in orc._soft_end_frames():
+                assert prob.index(int(seg.frames[t])) + 1 not in flight
+
+
+def test_soft_end_term_has_an_exact_gradient():
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.layout import initial_guess
+    from solvers.interpolation.transcription import initial_forces
+    capture, truth, kr = scene()
+    prob = pr.build_problem(capture, kr, "athlete", pr.Settings(contact_soft_ends_s=SOFT))
+    j = next(j for j in range(prob.n_segments) if len(oracle(prob, j)[2].compl_t))
+    seg, lay, orc = oracle(prob, j)
+    x = initial_guess(prob, seg, lay)
+    initial_forces(orc, x)
+    x = x + np.random.default_rng(0).normal(size=x.size) * 1e-3
+    x[lay.n_ctrl:lay.n_ctrl + lay.n_force] = np.abs(x[lay.n_ctrl:lay.n_ctrl + lay.n_force]) + 0.01
+    c = orc.evaluate(x)
+    assert orc._compl_value(x, c) != 0.0
+    _, grad = orc.grad_f(x)
+    beta = np.unique(np.concatenate(orc.compl_beta))
+    # controls that move a soft point: the window of its frame
+    t0 = int(orc.compl_t[0])
+    ctrl = lay.win_x[t0][(lay.win_x[t0] >= 0) & (lay.win_x[t0] < lay.n_ctrl)]
+    rng = np.random.default_rng(1)
+    cols = np.concatenate([beta[:8], rng.choice(ctrl, 10, replace=False)])
+    eps = 1e-6
+    for i in cols:
+        e = np.zeros_like(x)
+        e[i] = eps
+        fd = (orc.f(x + e) - orc.f(x - e)) / (2 * eps)
+        assert fd == pytest.approx(grad[i], rel=1e-5, abs=1e-5), i
+
+
+def test_soft_ends_come_with_the_force_rate():
+    from solvers.interpolation.problem import SOFT_ENDS_WITH_FORCE_RATE_S, Settings
+    assert Settings().soft_ends_s() == 0.0
+    assert Settings(force_rate_weight=15.0).soft_ends_s() == SOFT_ENDS_WITH_FORCE_RATE_S
+    assert Settings(force_rate_weight=15.0, contact_soft_ends_s=0).soft_ends_s() == 0.0
+    assert Settings(contact_soft_ends_s=0.05).soft_ends_s() == 0.05
+    for bad in (-0.1, float("inf"), "0.1"):
+        with pytest.raises(ValueError, match="settings.contact_soft_ends_s"):
+            Settings(contact_soft_ends_s=bad).validate()
+
+
+def test_a_soft_end_never_pushes_from_above_the_floor():
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.interpolation.oracle import COMPL_WEIGHT
+    capture, truth, kr = scene()
+    result = interpolate(capture, kr, Log(), pr.Settings(contact_soft_ends_s=SOFT))
+    a = result.actors[0]
+    assert a.converged, a.diagnostics["message"]
+    held = interpolate(capture, kr, Log(), pr.Settings()).actors[0]
+    # the points keep their places (the held solve of this 15 fps walk slides 3.5 mm)
+    assert a.diagnostics["contact_slide_mm_mean"] <= held.diagnostics["contact_slide_mm_mean"] + 0.2
+    assert a.diagnostics["ground_penetration_mm_max"] < 0.5
+    prob = pr.build_problem(capture, kr, "athlete", pr.Settings(contact_soft_ends_s=SOFT))
+    mg = a.mass_kg * 9.81
+    checked = 0
+    for j in range(prob.n_segments):
+        seg, lay, orc = oracle(prob, j)
+        for t, point in orc._soft_end_frames():
+            if not 0 < t < seg.n - 1:
+                continue
+            f = int(seg.frames[t])
+            i = f - int(a.frames[0])
+            gap = a.joints_world[i, names.POINT_INDEX[point], 2] - prob.sole_height(point)
+            cf = next(c for c in a.contact_forces if c.point == point)
+            fz = float(cf.force[list(cf.frames).index(f), 2]) / mg
+            assert gap > -2e-4
+            # it pushes only on the floor (within 3 mm for a body weight, what a sole compresses;
+            # the penalty's weight sets the tolerance)
+            assert gap * fz <= 3.0 / COMPL_WEIGHT, (f, point, gap, fz)
+            checked += 1
+    assert checked > 0
