@@ -101,13 +101,14 @@ class Settings:
         first frame of its contact on the OpenSim walk), and a point held on
         the floor there pulls the body down.  Take-offs and landings stay held.
         None (default): 0.03 s (one frame at 30 fps, two at 60) when the force
-        rate is on, else 0.  Measured (docs/design/interpolation.md, "Soft
-        contact ends"): with the force rate 15 the OpenSim walk's vertical GRF
-        error 7.5 -> 3.7 % body weight, table 1 with estimated key poses about
-        the same over three noise seeds; without it table 1 with true key poses
-        gains (CMU 3.25 -> 3.14, walk 5.49 -> 4.72 cm) but the estimated key
-        poses lose on two of nine motion-seeds (the DeepMimic walk on seed 1 then
-        ends ``contact_off_floor``).
+        rate is on, else 0.  Never in refit's first pass
+        (``refit.first_pass_settings``).  Measured (docs/design/interpolation.md,
+        "Soft contact ends"): with the force rate 15 the OpenSim walk's vertical
+        GRF error 7.5 -> 3.7 % body weight; on by default it would help table 1
+        (true key poses CMU 3.25 -> 3.14, walk 5.49 -> 4.72 cm; the keyframe
+        stage's key poses as good or better on all nine motion-seeds) and the
+        OpenSim walk (64.4 -> 47.5 %), but a drag re-solve takes one IPOPT
+        iteration more (0.46 -> 0.51-0.54 s against the 0.5 s target).
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images

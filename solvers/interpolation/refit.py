@@ -40,7 +40,7 @@ from .problem import ProblemError, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .solve import _run, default_workers, solve_segments
 
-__all__ = ["solve_refit", "consensus_key_poses"]
+__all__ = ["solve_refit", "consensus_key_poses", "first_pass_settings"]
 
 # step 1 only has to move the ends: 10 iterations at a 1e-3 relative objective change
 # instead of 40 at 1e-4 took the 100-frame CMU clip of benchmarks/interpolation.py from
@@ -227,6 +227,19 @@ def _held_start(loose, held, i, first, q_i):
     return x
 
 
+def first_pass_settings(settings):
+    """The settings of step 1 (the segments apart, their key poses as priors).
+
+    No velocity pass: its ends are about to move.  No soft contact ends either: measured
+    with the keyframe stage's key poses (table 1, noise seeds 0-2), soft ends in this pass
+    sent the DeepMimic walk of seed 1 to a wrong basin (10.4 cm, ``contact_off_floor``);
+    in step 3 only, every motion and seed came out as good or better.
+    """
+    return replace(settings, continuity="position", contact_soft_ends_s=0.0,
+                   max_iter=min(settings.max_iter, FIRST_PASS_MAX_ITER),
+                   objective_tol=FIRST_PASS_OBJECTIVE_TOL)
+
+
 def solve_refit(prob, capture_actor, log, physics=True):
     """Solve ``prob`` with key poses refitted by their segments (see the module).
 
@@ -252,11 +265,7 @@ def solve_refit(prob, capture_actor, log, physics=True):
     Cancelled
         The user cancelled.
     """
-    # no velocity pass in step 1: its ends are about to move
-    first_settings = replace(prob.settings, continuity="position",
-                             max_iter=min(prob.settings.max_iter, FIRST_PASS_MAX_ITER),
-                             objective_tol=FIRST_PASS_OBJECTIVE_TOL)
-    loose = replace(prob, soft_segments=True, settings=first_settings)
+    loose = replace(prob, soft_segments=True, settings=first_pass_settings(prob.settings))
     first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
     key_q, votes = consensus_key_poses(prob, first)
     key_q = fit_to_places(prob, capture_actor, key_q, solved_places(prob, first))

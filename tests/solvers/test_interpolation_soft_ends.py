@@ -121,6 +121,17 @@ def test_soft_ends_come_with_the_force_rate():
             Settings(contact_soft_ends_s=bad).validate()
 
 
+def test_refit_first_pass_holds_every_contact_frame():
+    """Soft ends in refit's first pass sent a walk to a wrong basin (measured): only the
+    held pass has them."""
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.refit import first_pass_settings
+    s = pr.Settings(contact_soft_ends_s=0.05, force_rate_weight=3.0)
+    first = first_pass_settings(s)
+    assert first.contact_soft_ends_s == 0.0 and s.contact_soft_ends_s == 0.05
+    assert first.force_rate_weight == 3.0 and first.continuity == "position"
+
+
 def test_a_soft_end_never_pushes_from_above_the_floor():
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
@@ -129,7 +140,7 @@ def test_a_soft_end_never_pushes_from_above_the_floor():
     result = interpolate(capture, kr, Log(), pr.Settings(contact_soft_ends_s=SOFT))
     a = result.actors[0]
     assert a.converged, a.diagnostics["message"]
-    held = interpolate(capture, kr, Log(), pr.Settings()).actors[0]
+    held = interpolate(capture, kr, Log(), pr.Settings(contact_soft_ends_s=0.0)).actors[0]
     # the points keep their places (the held solve of this 15 fps walk slides 3.5 mm)
     assert a.diagnostics["contact_slide_mm_mean"] <= held.diagnostics["contact_slide_mm_mean"] + 0.2
     assert a.diagnostics["ground_penetration_mm_max"] < 0.5
