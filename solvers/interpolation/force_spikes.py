@@ -1,13 +1,14 @@
 """One-frame spikes of the solved vertical contact force, for the diagnostics.
 
-Without ``Settings.force_rate_weight`` the solved motion is right but its contact
-forces can jump to several body weights for a single frame next to a contact change
-(a heel strike, a heel or toe lifting; docs/design/interpolation.md, "Single-frame
-force impulses"): the frames between two of them are not collocated and the centre
-of mass path the images allow has centimetre-level errors there that the forces
-absorb.  Such a frame is not a measurement: the result says where they are and how to
-get smooth forces instead.  The first contact frame after a flight is left out: a
-landing is an impact, and at video rates its impulse falls in one frame.
+Without ``Settings.force_rate_weight`` the contact forces can jump to several body
+weights for a single frame next to a contact change (a heel strike, a heel or toe
+lifting; docs/design/interpolation.md, "Single-frame force impulses"): the forces are
+free frame by frame, and the centre of mass path the images allow (a foot held on the
+floor a frame too early pulls the body down by up to a centimetre, measured) is
+explained by a one-frame push.  Such a frame is not a measurement: the result says
+where they are and how to get smooth forces instead.  The first contact frame after a
+flight is left out: a landing is an impact, and at video rates its impulse falls in
+one frame.
 """
 
 import numpy as np
