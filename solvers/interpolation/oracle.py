@@ -275,9 +275,7 @@ class Oracle:
         f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
         first, last = int(prob.frames[0]), int(prob.frames[-1])
         k = max(1, int(np.ceil(width / lay.dt - 1e-9)))
-        touching = np.zeros(len(prob.frames), bool)
-        for ph in list(prob.ground) + list(prob.fixed):
-            touching[prob.index(ph.start):prob.index(ph.end) + 1] = True
+        touching = prob.touching()
         for ph in prob.ground:
             if ph.end < f0 or ph.start > f1:
                 continue
@@ -709,7 +707,8 @@ class Oracle:
         gz[:, 0, :N_D] = np.einsum("ti,tij->tj", c["img_g"].reshape(n, 36), c["J_proj"])
         if self.w_torque:
             gz[:, 0, :] += 2.0 * self.w_torque * np.einsum("ti,tij->tj", c["u"], c["J_u"])
-        if len(self.compl_t):
+        soft = len(self.compl_t) > 0
+        if soft:
             gap, force = self._compl_parts(x, c)
             np.add.at(gz[:, 0, :N_D], self.compl_t, COMPL_WEIGHT * force[:, None]
                       * c["J_P"][self.compl_t, 3 * self.compl_j + 2])
@@ -717,8 +716,9 @@ class Oracle:
         grad = np.zeros(lay.nx)
         m = lay.win_x >= 0
         np.add.at(grad, lay.win_x[m], gw[m])
-        for cols, g_ in zip(self.compl_beta, gap if len(self.compl_t) else ()):
-            grad[cols] += COMPL_WEIGHT * g_
+        if soft:
+            for cols, g_ in zip(self.compl_beta, gap):
+                grad[cols] += COMPL_WEIGHT * g_
         Q = c["Q"]
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             gC = (2 * self.w_acc * (B2.T @ Q[2][:, dofs])

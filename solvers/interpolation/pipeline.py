@@ -428,10 +428,7 @@ def _force_spikes(prob, solutions):
     """Frames (numbers) of one-frame vertical force spikes and the largest, in body weights."""
     forces = _stitch(prob, solutions, "forces")                # (F, 6, 3) N
     vertical = forces[:, :, 2].sum(axis=1) / (prob.mass_kg * G)
-    touching = np.zeros(len(prob.frames), bool)
-    for ph in list(prob.ground) + list(prob.fixed):
-        touching[prob.index(ph.start):prob.index(ph.end) + 1] = True
-    idx = force_spikes(vertical, touching)
+    idx = force_spikes(vertical, prob.touching())
     return [int(prob.frames[i]) for i in idx], round(float(max((vertical[i] for i in idx), default=0.0)), 2)
 
 

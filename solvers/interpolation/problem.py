@@ -207,7 +207,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     force_rate_weight: float = 0.0
-    contact_soft_ends_s: object = None
+    contact_soft_ends_s: float | None = None
     start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "auto"
@@ -462,6 +462,10 @@ class ActorProblem:
     @property
     def dt(self):
         return 1.0 / self.fps
+
+    def touching(self):
+        """Per frame: whether any contact is active, bool (F,)."""
+        return touching_frames(self.frames, self.ground, self.fixed)
 
     @property
     def n_frames(self):
@@ -750,11 +754,18 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
     return ground, fixed, distance
 
 
-def _flights(frames, ground, fixed, fps, settings):
+def touching_frames(frames, ground, fixed):
+    """Per frame of ``frames`` (F,): whether a ground or fixed contact is active, bool (F,)."""
     first = int(frames[0])
     touching = np.zeros(len(frames), bool)
     for ph in list(ground) + list(fixed):
         touching[ph.start - first:ph.end - first + 1] = True
+    return touching
+
+
+def _flights(frames, ground, fixed, fps, settings):
+    first = int(frames[0])
+    touching = touching_frames(frames, ground, fixed)
     runs = []
     d = np.diff(np.concatenate([[0], (~touching).astype(np.int8), [0]]))
     for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1):

@@ -5,24 +5,18 @@ import numpy as np
 import pytest
 
 from solvers import names
-from solvers.formats import parse_capture
 from solvers.log import Log
+from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
 
 pytestmark = pytest.mark.usefixtures("private_function_cache")
 
 SOFT = 0.1          # s: two frames at the scenes' 15 fps
 
 
-def scene(motion="walk", fps=15.0, keyframes=3, seed=0):
-    from solvers.interpolation.reference import keyframe_result_from_truth
-    from solvers.scenes.cameras import static_camera
-    from solvers.scenes.capture_builder import make_capture
-    from solvers.scenes.motions import procedural_jump, procedural_walk
-    m = procedural_jump(fps=fps) if motion == "jump" else procedural_walk(fps=fps, steps=2)
-    doc, truth = make_capture(m, static_camera(m), keyframes=keyframes, noise_px=0.0,
-                              track_noise_px=1.0, seed=seed)
-    capture = parse_capture(doc)
-    return capture, truth, keyframe_result_from_truth(capture, truth)
+def scene(motion="walk", keyframes=3, seed=0):
+    """test_interpolation's scenes (15 fps, 1 px tracks, true key poses): capture, truth, keys."""
+    _, capture, truth, kr = make_scene(motion, keyframes=keyframes, seed=seed)
+    return capture, truth, kr
 
 
 def oracle(prob, j):
@@ -33,13 +27,6 @@ def oracle(prob, j):
     return seg, lay, Oracle(prob, seg, lay)
 
 
-def touching(prob):
-    out = np.zeros(len(prob.frames), bool)
-    for ph in list(prob.ground) + list(prob.fixed):
-        out[prob.index(ph.start):prob.index(ph.end) + 1] = True
-    return out
-
-
 @pytest.mark.parametrize("motion", ["walk", "jump"])
 def test_only_weight_transfers_get_soft_ends(motion):
     """A walk hands its weight from foot to foot and heel to ball; a jump's heels lift
@@ -48,7 +35,7 @@ def test_only_weight_transfers_get_soft_ends(motion):
     from solvers.interpolation.oracle import _ABOVE, _HEIGHT
     capture, truth, kr = scene(motion, keyframes=3 if motion == "walk" else 4)
     prob = pr.build_problem(capture, kr, "athlete", pr.Settings(contact_soft_ends_s=SOFT))
-    on = touching(prob)
+    on = prob.touching()
     k = int(np.ceil(SOFT / prob.dt - 1e-9))
     found = 0
     for j in range(prob.n_segments):
