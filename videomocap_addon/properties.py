@@ -132,16 +132,15 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
         items=[('AUTO', "Refitted",
                 "Each segment is first solved with its key poses as soft targets, each key pose "
                 "then moved to where its two segments put it and held: no kinks at the keyframes "
-                "(measured on walking: ground force error 64 % instead of 140 % of body weight, "
-                "contact slide 0.03 instead of 2.1 mm on the demo jump), about 1.5 times the time of "
+                "(measured on walking: ground force error 48 % instead of 126 % of body weight, "
+                "contact slide 0.1 instead of 2.1 mm on the demo jump), about 1.5 times the time of "
                 "Held. Exact key poses (Point Precision 0) are held"),
                ('HELD', "Held", "The key poses are held exactly and the segments between them "
                 "are solved apart, in parallel (fastest; the paper's method)"),
                ('REFINED', "Refitted, Smooth Forces",
-                "Refitted, and the contact forces are kept from jumping between frames, a foot "
-                "may touch down or lift a frame off its marked contact (measured on walking: "
-                "3.7 % instead of 64 % of body weight error); landings from a flight keep their "
-                "impact; the fit to the images is a little looser")],
+                "Refitted, and the contact forces are kept from jumping between frames "
+                "(measured on walking: 3.7 % instead of 48 % of body weight error); landings "
+                "from a flight keep their impact; the fit to the images is a little looser")],
         description="How the physics treats the key poses")
     show_overlay: BoolProperty(
         name="Skeleton Overlay", default=True,

@@ -43,6 +43,7 @@ for 20 frames at ``-O1``, 32-45 s to compile).  Without a compiler, or when
 compiling fails, the virtual machine is used (with a ``RuntimeWarning``).
 """
 
+import os
 from functools import lru_cache
 
 import numpy as np
@@ -239,6 +240,48 @@ def compiled_function(fn, tag, flags="-O1", compiler=None):
                 raise RuntimeError(f"VIDEOMOCAP_COMPILE: {cc} failed on {name}: {run.stderr.strip()[:200]}")
             os.replace(so, path)                 # atomic: a half-written library is never loaded
     return ca.external(name, path)
+
+
+_THREADS = None
+
+
+def set_map_threads(n):
+    """Threads the frame Functions mapped over a segment's frames may use in this process.
+
+    ``None`` (the default) means every core this process may run on, at most 8.  A
+    pool's workers set 1, or their share of the cores, so that the pool does not
+    ask for more threads than there are cores.
+    """
+    global _THREADS
+    if n is not None and int(n) < 1:
+        raise ValueError(f"map threads: expected a positive count or None, got {n!r}")
+    _THREADS = None if n is None else int(n)
+
+
+def map_threads():
+    """The thread count of :func:`set_map_threads` (resolved: a positive int)."""
+    if _THREADS is not None:
+        return _THREADS
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(8, cores))
+
+
+def mapped(fn, n, reduce_in=(), threads=True):
+    """``fn`` mapped over ``n`` frames, on :func:`map_threads` threads if ``threads``.
+
+    ``reduce_in``: inputs shared by all frames (not repeated per frame).  The frames
+    are independent, so threads split them.  Worth it for heavy Functions only
+    (casadi starts the threads at every call): measured in a 21-frame drag re-solve
+    on 2 cores, the Jacobians took 7.0-8.6 against 11.2-12.1 ms serial, the values
+    2.0 against 0.95 ms.
+    """
+    k = min(map_threads(), n) if threads else 1
+    if k > 1:
+        return fn.map(f"{fn.name()}_map", "thread", n, list(reduce_in), [], {"max_num_threads": k})
+    return fn.map(f"{fn.name()}_map", "serial", n, list(reduce_in), [])
 
 
 @lru_cache(maxsize=None)

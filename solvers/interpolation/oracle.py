@@ -53,9 +53,9 @@ CONTACT_SCALE = 10.0
 class _Mapped:
     """A frame Function mapped over ``n`` frames, evaluated into fixed numpy buffers."""
 
-    def __init__(self, fn, n, consts, cam):
+    def __init__(self, fn, n, consts, cam, threads=False):
         # the constants (lengths, parameters, sole heights, mu, m g) are shared by all frames
-        self.fn = fn.map(f"{fn.name()}_map", "serial", n, list(range(1, 1 + len(consts))), [])
+        self.fn = framemodel.mapped(fn, n, range(1, 1 + len(consts)), threads)
         self.n = n
         self.buf, self.trigger = self.fn.buffer()
         self.z = np.zeros(self.fn.nnz_in(0))
@@ -138,7 +138,7 @@ class Oracle:
                              for t in range(n)], axis=1)
         self.consts = (prob.lengths, prob.params, [prob.sole["ankle"], prob.sole["toe"]], s.mu, self.mg)
         self.V = _Mapped(ff.values, n, self.consts, self.cam)
-        self.J = _Mapped(ff.jacobians, n, self.consts, self.cam)
+        self.J = _Mapped(ff.jacobians, n, self.consts, self.cam, threads=True)
         self.uv = np.nan_to_num(seg.uv)                     # (n, 3, 18, 2)
         self.wobs = seg.w * (s.image_weight / s.noise_px ** 2)     # (n, 3, 18)
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
@@ -154,6 +154,7 @@ class Oracle:
         # transcription switches it on when the objective starts to rise
         self.image_curvature = False
         self._Hfk = None
+        self._T = self._T0 = None
         self.root_curvature = root_curvature
         self._contact_rows()
         self._quadratic()
@@ -634,19 +635,33 @@ class Oracle:
         c["img_w"] = 2.0 * np.sum(wd, axis=1)                    # (n, 18) Gauss-Newton weights
 
     # -- chain rule through the windows ----------------------------------------------------
+    def _window_maps(self):
+        """Per frame the matrix ``dz/dx`` of the controls (n, 3 x 37, W_ctrl), built once.
+
+        A frame's window columns are spline coefficients of one dof each; pushing a
+        Jacobian through them is a small dense product per frame, measured 0.40
+        against 1.22 ms for the gathers it replaces (21 frames, 31 rows).
+        """
+        if self._T is None:
+            lay, n = self.lay, self.n
+            T = np.zeros((n, 3 * N_D, lay.W_ctrl))
+            rows = np.arange(n)[:, None]
+            cols = np.arange(lay.W_ctrl)[None, :]
+            for s in range(3):
+                T[rows, s * N_D + lay.w_dof, cols] = lay.w_b[s]
+            self._T = T
+            self._T0 = np.ascontiguousarray(T[:, :N_D])
+        return self._T, self._T0
+
     def _z_to_window(self, Jz):
         """(n, m, nz) -> (n, m, W)."""
-        lay = self.lay
-        d = lay.w_dof[:, None, :]
-        b = lay.w_b
-        ctrl = (np.take_along_axis(Jz[:, :, :N_D], d, axis=2) * b[0][:, None, :]
-                + np.take_along_axis(Jz[:, :, N_D:2 * N_D], d, axis=2) * b[1][:, None, :]
-                + np.take_along_axis(Jz[:, :, 2 * N_D:3 * N_D], d, axis=2) * b[2][:, None, :])
-        return np.concatenate([ctrl, Jz[:, :, lay.f_zloc]], axis=2)
+        T = self._window_maps()[0]
+        ctrl = np.matmul(Jz[:, :, :3 * N_D], T)
+        return np.concatenate([ctrl, Jz[:, :, self.lay.f_zloc]], axis=2)
 
     def _q_to_window(self, Jq):
         """(n, m, 37) with respect to q -> (n, m, W_ctrl)."""
-        return np.take_along_axis(Jq, self.lay.w_dof[:, None, :], axis=2) * self.lay.w_b[0][:, None, :]
+        return np.matmul(Jq, self._window_maps()[1])
 
     def _zz_to_window(self, Hz):
         """(n, nz, nz) -> (n, W, W)."""
@@ -806,10 +821,8 @@ class Oracle:
                 Hc = self._point_hessian(c, lamP)
                 Hq = Hc if Hq is None else Hq + Hc
         if Hq is not None:
-            d = lay.w_dof
-            Hq = np.take_along_axis(np.take_along_axis(Hq, d[:, :, None], axis=1), d[:, None, :], axis=2)
-            b0 = lay.w_b[0]
-            H[:, :Wc, :Wc] += Hq * b0[:, :, None] * b0[:, None, :]
+            T0 = self._window_maps()[1]
+            H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
         if self.root_curvature != "none":
             Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
             lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T

@@ -44,8 +44,8 @@ FOOT_POINTS = names.FOOT_CONTACT_POINTS          # ankle.L, toe.L, ankle.R, toe.
 _P = names.POINT_INDEX
 G = 9.81
 KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
-# the soft contact ends the force rate comes with (Settings.contact_soft_ends_s = None)
-SOFT_ENDS_WITH_FORCE_RATE_S = 0.03
+# Settings.contact_soft_ends_s's default
+SOFT_ENDS_S = 0.03
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ class Settings:
         landings are impulsive (with 15 the CMU and DeepMimic jumps' joint
         error rose to 9.6 cm); 15 took the OpenSim walk with soft key poses
         from 66 to 6.8 % body weight.
-    contact_soft_ends_s : float or None
+    contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far
         side: a heel strike, a heel or toe lifting) are soft: the point keeps
@@ -100,15 +100,15 @@ class Settings:
         benchmarks' detected ones too: a heel 11-19 mm above the floor in the
         first frame of its contact on the OpenSim walk), and a point held on
         the floor there pulls the body down.  Take-offs and landings stay held.
-        None (default): 0.03 s (one frame at 30 fps, two at 60) when the force
-        rate is on, else 0.  Never in refit's first pass
-        (``refit.first_pass_settings``).  Measured (docs/design/interpolation.md,
-        "Soft contact ends"): with the force rate 15 the OpenSim walk's vertical
-        GRF error 7.5 -> 3.7 % body weight; on by default it would help table 1
-        (true key poses CMU 3.25 -> 3.14, walk 5.49 -> 4.72 cm; the keyframe
-        stage's key poses as good or better on all nine motion-seeds) and the
-        OpenSim walk (64.4 -> 47.5 %), but a drag re-solve takes one IPOPT
-        iteration more (0.46 -> 0.51-0.54 s against the 0.5 s target).
+        Default 0.03 s (one frame at 30 fps, two at 60); 0 holds every contact
+        frame.  None, the default before, means the default.  Never in refit's
+        first pass (``refit.first_pass_settings``).  Measured
+        (docs/design/interpolation.md, "Soft contact ends"): table 1 with true
+        key poses CMU 3.25 -> 3.14, walk 5.49 -> 4.72 cm, the keyframe stage's
+        key poses as good or better on all nine motion-seeds, the OpenSim walk's
+        vertical GRF error 64.4 -> 47.5 % body weight (with the force rate 15:
+        7.5 -> 3.7 %); a drag re-solve takes one IPOPT iteration more, paid for
+        by threaded frame Jacobians (``framemodel.mapped``).
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images
@@ -207,7 +207,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     force_rate_weight: float = 0.0
-    contact_soft_ends_s: float | None = None
+    contact_soft_ends_s: float = SOFT_ENDS_S
     start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "auto"
@@ -231,10 +231,9 @@ class Settings:
     max_reprojection_px: float = 15.0
 
     def soft_ends_s(self):
-        """``contact_soft_ends_s`` resolved: its value, or for None 0.03 s with the force
-        rate on and 0 without."""
+        """``contact_soft_ends_s`` as a float (None, accepted from older callers: the default)."""
         if self.contact_soft_ends_s is None:
-            return SOFT_ENDS_WITH_FORCE_RATE_S if self.force_rate_weight > 0 else 0.0
+            return SOFT_ENDS_S
         return float(self.contact_soft_ends_s)
 
     def for_key_poses(self, key_pose_sigma):

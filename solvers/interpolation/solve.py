@@ -48,9 +48,10 @@ def default_workers(n_segments, settings):
     return max(1, min(cores, n_segments))
 
 
-def _init_worker(event):
+def _init_worker(event, threads):
     global _CANCEL
     _CANCEL = event
+    framemodel.set_map_threads(threads)
 
 
 def _cancelled():
@@ -239,8 +240,11 @@ def _run(prob, jobs, workers, log, label):
     event = ctx.Event()
     order = sorted(jobs, key=lambda j: -(prob.segment_frames(j[0])[1] - prob.segment_frames(j[0])[0]))
     done = 0
-    with ProcessPoolExecutor(max_workers=min(workers, total), mp_context=ctx,
-                             initializer=_init_worker, initargs=(event,)) as pool:
+    procs = min(workers, total)
+    # the processes share the cores: each maps its frames on its share of them
+    threads = max(1, framemodel.map_threads() // procs)
+    with ProcessPoolExecutor(max_workers=procs, mp_context=ctx,
+                             initializer=_init_worker, initargs=(event, threads)) as pool:
         futures = {pool.submit(_work, prob, i, *args): i for i, args in order}
         pending = set(futures)
         while pending:

@@ -83,3 +83,60 @@ def test_default_workers():
     assert default_workers(2 * cores + 1, s) == cores
     assert default_workers(5, pr.Settings(workers=2)) == 2
     assert default_workers(1, pr.Settings(workers=4)) == 1
+
+
+def test_threaded_frame_map_equals_the_serial_one():
+    """The frames split over threads give the serial map's numbers exactly."""
+    fn = framemodel.frame_functions(()).jacobians
+    n = 7
+    args = _frame_inputs(fn, n, seed=3)
+    consts = range(1, 6)
+    try:
+        framemodel.set_map_threads(1)
+        serial = framemodel.mapped(fn, n, consts)
+        framemodel.set_map_threads(3)
+        threaded = framemodel.mapped(fn, n, consts)
+        off = framemodel.mapped(fn, n, consts, threads=False)
+    finally:
+        framemodel.set_map_threads(None)
+    a = [np.asarray(v) for v in serial.call(args)]
+    b = [np.asarray(v) for v in threaded.call(args)]
+    c = [np.asarray(v) for v in off.call(args)]
+    assert len(a) == fn.n_out()
+    for x, y, w in zip(a, b, c):
+        assert np.array_equal(x, y) and np.array_equal(x, w)
+
+
+def test_map_threads_setting():
+    try:
+        framemodel.set_map_threads(2)
+        assert framemodel.map_threads() == 2
+        framemodel.set_map_threads(None)
+        assert 1 <= framemodel.map_threads() <= 8
+        with pytest.raises(ValueError, match="map threads"):
+            framemodel.set_map_threads(0)
+    finally:
+        framemodel.set_map_threads(None)
+
+
+def test_window_maps_equal_the_spline_basis():
+    """The per-frame dz/dx products reproduce the chain rule entry by entry."""
+    from solvers.interpolation.layout import Layout
+    from solvers.interpolation.oracle import Oracle
+    from test_interpolation import make_scene  # tests/solvers is on sys.path
+    _, capture, _, kr = make_scene()
+    prob = pr.build_problem(capture, kr, "athlete")
+    seg = prob.segment(0)
+    orc = Oracle(prob, seg, Layout(seg, prob.dt, prob.settings))
+    lay = orc.lay
+    Jz = np.random.default_rng(0).normal(size=(seg.n, 5, lay.nz))
+    want = np.zeros((seg.n, 5, lay.win_x.shape[1]))
+    want_q = np.zeros((seg.n, 5, lay.W_ctrl))
+    for t in range(seg.n):
+        for c in range(lay.W_ctrl):
+            d = lay.w_dof[t, c]
+            want[t, :, c] = sum(Jz[t, :, s * 37 + d] * lay.w_b[s][t, c] for s in range(3))
+            want_q[t, :, c] = Jz[t, :, d] * lay.w_b[0][t, c]
+        want[t, :, lay.W_ctrl:] = Jz[t][:, lay.f_zloc]
+    assert np.allclose(orc._z_to_window(Jz), want, rtol=0, atol=1e-12)
+    assert np.allclose(orc._q_to_window(Jz[:, :, :37]), want_q, rtol=0, atol=1e-12)

@@ -97,10 +97,10 @@ def test_soft_end_term_has_an_exact_gradient():
         assert fd == pytest.approx(grad[i], rel=1e-5, abs=1e-5), i
 
 
-def test_soft_ends_come_with_the_force_rate():
-    from solvers.interpolation.problem import SOFT_ENDS_WITH_FORCE_RATE_S, Settings
-    assert Settings().soft_ends_s() == 0.0
-    assert Settings(force_rate_weight=15.0).soft_ends_s() == SOFT_ENDS_WITH_FORCE_RATE_S
+def test_soft_ends_are_on_by_default_and_can_be_turned_off():
+    from solvers.interpolation.problem import SOFT_ENDS_S, Settings
+    assert Settings().soft_ends_s() == SOFT_ENDS_S > 0
+    assert Settings(contact_soft_ends_s=None).soft_ends_s() == SOFT_ENDS_S
     assert Settings(force_rate_weight=15.0, contact_soft_ends_s=0).soft_ends_s() == 0.0
     assert Settings(contact_soft_ends_s=0.05).soft_ends_s() == 0.05
     for bad in (-0.1, float("inf"), "0.1"):
