@@ -128,9 +128,11 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
     -------
     list of SegmentSolution
         As ``solve_segments``; a re-solved segment's ``stats["start"]`` says
-        which start its solution came from and what the other one reached.
+        which start its solution came from and what the other one reached;
+        over-smoothed segments are loosened (``discrepancy.loosen_over_smoothed``,
+        from the same start, the images' one for ``"auto"``).
     """
-    from .transcription import solve_segment
+    from .discrepancy import loosen_over_smoothed
     if solve is None:
         from .solve import solve_segments as solve
     if start is None:
@@ -139,7 +141,15 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
         raise ValueError(f"start: expected 'auto', 'propagated' or 'linear', got {start!r}")
     if start != "auto":
         q0 = starting_motion(prob, start)
-        return solve(prob, log, physics=physics, q_init=q0)
+        solutions = solve(prob, log, physics=physics, q_init=q0)
+        return loosen_over_smoothed(prob, solutions, log, physics, start=q0)
+    solutions = _solve_auto(prob, log, physics, solve)
+    return loosen_over_smoothed(prob, solutions, log, physics)
+
+
+def _solve_auto(prob, log, physics, solve):
+    """The ``"auto"`` start of :func:`solve_with_start`."""
+    from .transcription import solve_segment
     solutions = solve(prob, log, physics=physics)
     limit = RESOLVE_PX_FACTOR * float(prob.settings.noise_px)
     # converged far from the images (a wrong basin), or stopped short: try the other start

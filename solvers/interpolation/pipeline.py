@@ -368,6 +368,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "reprojection_px_mean": round(seg_px, 3),
                           "root_violation": float(sol.stats["root_violation"]),
                           "contact_violation_m": float(sol.stats["contact_violation_m"])})
+        if "accel_weight" in sol.stats:   # loosened (discrepancy.py): the weight it was solved with
+            seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "refit" in sol.stats:        # its first pass, and how far its start's key pose moved
             seg_diags[-1]["refit"] = sol.stats["refit"]
     status, message = CONVERGED, ""

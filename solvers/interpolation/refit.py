@@ -38,6 +38,7 @@ from .init import solve_with_start
 from .layout import Layout, initial_guess
 from .problem import ProblemError, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
+from .discrepancy import loosen_over_smoothed
 from .solve import _run, default_workers, solve_segments
 
 __all__ = ["solve_refit", "consensus_key_poses", "first_pass_settings"]
@@ -293,6 +294,8 @@ def solve_refit(prob, capture_actor, log, physics=True):
     if final is None or any(s.status != "converged" for s in final):
         # the refitted start can be a poor one where step 1 failed: the usual starts
         final = solve_with_start(held, log.sub(0.5, 1.0), physics, solve=solve_segments)
+    else:
+        final = loosen_over_smoothed(held, final, log, physics)
     moved = key_q - prob.key_q
     by_start = {int(s.frames[0]): s for s in first}
     for s in final:

@@ -38,6 +38,7 @@ from ..formats.result import CONVERGED
 from ..log import Cancelled
 from ..skeleton import DOF_LOWER, DOF_NAMES, DOF_UPPER, N_DOFS, forward_kinematics
 from . import framemodel
+from .discrepancy import segment_accel_weights
 from .layout import Layout, initial_guess
 from .problem import SOURCES, ProblemError, Settings, build_problem, clip_phases
 
@@ -442,7 +443,10 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
         s = np.arange(seg.n)
         q_prev += np.stack([np.interp(s, kf, delta[:, d]) for d in range(N_DOFS)], axis=1)
         starts.append(warm_start_vector(sub, seg, q_prev, prev.contact_forces))
-    solutions = _solve_all(sub, starts, physics, log)
+    # a segment the previous solve loosened (discrepancy.py) keeps its weight
+    loosened = segment_accel_weights(prev.diagnostics.get("segments"), sub.settings.accel_weight)
+    weights = [loosened.get(sub.segment_frames(j)) for j in range(n_seg)]
+    solutions = _solve_all(sub, starts, physics, log, weights)
     t_solve = time.perf_counter() - t0 - t_keys - t_build
     report = resimulate(sub, solutions)
     part = _assemble(sub, solutions, report, None,
@@ -461,7 +465,7 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
     return merged
 
 
-def _solve_all(prob, starts, physics, log):
+def _solve_all(prob, starts, physics, log, accel_weights=None):
     """Solve the segments of ``prob`` from ``starts``, one after the other.
 
     In this process: measured on the 2 shared cores, forking a worker per segment
@@ -473,8 +477,12 @@ def _solve_all(prob, starts, physics, log):
     results = []
     for j, x0 in enumerate(starts):
         log.check_cancelled()
-        sol = solve_segment(prob, prob.segment(j), cancel=log.cancelled, physics=physics, x_init=x0,
+        w = (accel_weights or [None] * n)[j]
+        pj = prob if w is None else replace(prob, settings=replace(prob.settings, accel_weight=w))
+        sol = solve_segment(pj, pj.segment(j), cancel=log.cancelled, physics=physics, x_init=x0,
                             ipopt_options=dict(WARM_IPOPT))
+        if w is not None:
+            sol.stats["accel_weight"] = w
         if sol.status == "cancelled":
             raise Cancelled("cancelled by the user")
         results.append(sol)

@@ -202,9 +202,9 @@ def test_jump_forces_carry_the_body(jump):
     (the numpy twin) needs at the root equals their sum, frame by frame."""
     doc, capture, truth, kr, result, log = jump
     from solvers.interpolation import problem as pr
-    from solvers.interpolation.solve import solve_segments
+    from solvers.interpolation.init import solve_with_start
     prob = pr.build_problem(capture, kr, "athlete")
-    sols = solve_segments(prob, Log())
+    sols = solve_with_start(prob, Log())          # as the pipeline solves them
     mg = prob.mass_kg * G
     a = result.actors[0]
     total = np.zeros((len(a.frames), 3))

@@ -144,7 +144,8 @@ def test_run_of_table_1_improves():
     errors, results = {}, {}
     from solvers.interpolation.problem import Settings
     for start in ("linear", "auto"):
-        res = interpolate(capture, kr, Log(), Settings(start=start))
+        # the starts alone: no loosening of over-smoothed segments (test_discrepancy.py)
+        res = interpolate(capture, kr, Log(), Settings(start=start, loosen_px_factor=0.0))
         a = res.actors[0]
         results[start] = a.diagnostics
         errors[start] = joint_error_cm(a.dof_values, truth, a.frames)
