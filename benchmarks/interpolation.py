@@ -263,12 +263,21 @@ def main(argv=None):
     ap.add_argument("--estimated-keys", action="store_true",
                     help="table 1 with the keyframe stage's key poses (keyframe annotations with "
                          "2 px noise) instead of the true ones: the whole pipeline after tracking")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="any other Settings field of table 1 (a number), e.g. loosen_px_factor=1.5")
     args = ap.parse_args(argv)
     overrides = {}
     if args.key_poses is not None:
         overrides["key_poses"] = args.key_poses
     if args.force_rate is not None:
         overrides["force_rate_weight"] = args.force_rate
+    for item in args.set:
+        name, _, value = item.partition("=")
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            print(f"error: --set {item}: expected NAME=NUMBER", file=sys.stderr)
+            return 2
     if not evaldata().is_dir():
         print(f"evaldata not found at {evaldata()}; set VIDEOMOCAP_EVALDATA")
         return 2

@@ -10,32 +10,29 @@ back by the smoothness (the discrepancy principle of regularisation: choose the
 weight so that the residual matches the noise).
 
 :func:`loosen_over_smoothed` solves such a segment again with the acceleration
-weight divided by ``LOOSEN_DIVISOR``, up to ``LOOSEN_STEPS`` times while it
-stays above ``Settings.loosen_px_factor`` x ``noise_px``, each time from the
-images' start (``init.propagated_motion``: from the over-smoothed solution the
-program stays in its basin; measured on the run: 9.9 cm from there, 5.9 cm from
-the images' start), and keeps a solution only when it converged and reprojects
-at least ``MIN_GAIN`` closer.  The weight a segment was solved with is kept in
-its ``stats["accel_weight"]`` (the result's ``diagnostics.segments[*]
-.accel_weight``), so that a re-solve of it (``resolve.py``) uses it again.
+weight divided by ``LOOSEN_DIVISOR``, warm from its solution (the re-solve's
+IPOPT options, ``resolve.WARM_IPOPT``: 10-12 iterations, the same optimum as from
+the images' start within 0.01 cm), and keeps it when it converged and
+reprojects at most ``MIN_GAIN`` as far.  One step: a second one (/ 25) brought
+the run 5.89 -> 5.32 cm but its contact slide 0.95 -> 1.24 mm (target 1).  The
+weight a segment was solved with is kept in its ``stats["accel_weight"]`` (the
+result's ``diagnostics.segments[*].accel_weight``), so that a re-solve of it
+(``resolve.py``) uses it again.
 
-Measured (docs/design/interpolation.md, "Over-smoothed segments"): of table 1's
-motions and the OpenSim trials only the run reaches the threshold; its error
-7.98 -> 5.89 cm, contact slide 0.75 -> 0.95 mm, one re-solve (18 iterations).
+Measured: docs/design/interpolation.md, "Over-smoothed segments".
 """
 
 from dataclasses import replace
 
 import numpy as np
 
-__all__ = ["loosen_over_smoothed", "LOOSEN_DIVISOR", "LOOSEN_STEPS", "MIN_GAIN"]
+__all__ = ["loosen_over_smoothed", "segment_accel_weights", "LOOSEN_DIVISOR", "MIN_GAIN"]
 
 LOOSEN_DIVISOR = 5.0      # measured on the run: 3 -> 6.36 cm, 5 -> 5.89, 10 -> 5.49 (slide 1.07 mm)
-LOOSEN_STEPS = 2
 MIN_GAIN = 0.9            # a loosened solution must reproject at most 0.9 x as far
 
 
-def loosen_over_smoothed(prob, solutions, log, physics=True, start="images"):
+def loosen_over_smoothed(prob, solutions, log, physics=True):
     """Solve again, with less smoothing, the converged segments far from their images.
 
     Parameters
@@ -47,9 +44,6 @@ def loosen_over_smoothed(prob, solutions, log, physics=True, start="images"):
     log : Log
         Info messages; polled for cancellation.
     physics : bool
-    start : ndarray (F, 37), None or "images", optional
-        The starting motion: poses, None for the programs' linear start, or
-        (default) ``init.starting_motion(prob)``, the images' start.
 
     Returns
     -------
@@ -62,13 +56,16 @@ def loosen_over_smoothed(prob, solutions, log, physics=True, start="images"):
         The user cancelled.
     """
     from ..log import Cancelled
-    from .init import _reprojection_px, starting_motion
+    from .init import _reprojection_px
+    from .resolve import WARM_IPOPT
     from .transcription import solve_segment
     s = prob.settings
     factor = float(s.loosen_px_factor)
     if not factor or not s.image_weight > 0 or not s.accel_weight > 0 or len(solutions) != prob.n_segments:
         return solutions
     limit = factor * float(s.noise_px)
+    w = float(s.accel_weight) / LOOSEN_DIVISOR
+    loose = replace(prob, settings=replace(s, accel_weight=w))
     out = list(solutions)
     for i, sol in enumerate(solutions):
         if sol.status != "converged" or prob.segment_frames(i) != (int(sol.frames[0]), int(sol.frames[-1])):
@@ -76,41 +73,26 @@ def loosen_over_smoothed(prob, solutions, log, physics=True, start="images"):
         px = _reprojection_px(prob, sol)
         if px <= limit:
             continue
-        if isinstance(start, str):
-            start = starting_motion(prob)
-        a = prob.index(sol.frames[0])
-        q_i = None if start is None else start[a:a + len(sol.frames)]
-        best, best_px, w = sol, px, float(s.accel_weight)
-        best_w = w
-        tried = []
-        for _ in range(LOOSEN_STEPS):
-            log.check_cancelled()
-            w /= LOOSEN_DIVISOR
-            loose = replace(prob, settings=replace(s, accel_weight=w))
-            other = solve_segment(loose, loose.segment(i), q_init=q_i, cancel=log.cancelled, physics=physics)
-            if other.status == "cancelled":
-                raise Cancelled("cancelled by the user")
-            o_px = _reprojection_px(prob, other) if other.status == "converged" else float("nan")
-            tried.append({"accel_weight": w, "status": other.status, "reprojection_px": o_px,
-                          "iterations": int(other.iterations), "seconds": round(float(other.seconds), 3)})
-            if not (other.status == "converged" and o_px <= MIN_GAIN * best_px):
-                break
-            best, best_px, best_w = other, o_px, w
-            if best_px <= limit:
-                break
-        seconds = sum(t["seconds"] for t in tried)
-        if best is sol:
+        log.check_cancelled()
+        other = solve_segment(loose, loose.segment(i), cancel=log.cancelled, physics=physics, x_init=sol.x,
+                              ipopt_options=dict(WARM_IPOPT))
+        if other.status == "cancelled":
+            raise Cancelled("cancelled by the user")
+        o_px = _reprojection_px(prob, other) if other.status == "converged" else float("nan")
+        tried = {"accel_weight": w, "status": other.status, "reprojection_px": o_px,
+                 "iterations": int(other.iterations), "seconds": round(float(other.seconds), 3)}
+        if not (other.status == "converged" and o_px <= MIN_GAIN * px):
             sol.stats["loosened"] = {"kept": False, "reprojection_px": px, "tried": tried}
-            sol.seconds += seconds
+            sol.seconds += other.seconds
             continue
-        best.stats["accel_weight"] = best_w
-        best.stats["loosened"] = {"kept": True, "reprojection_px_before": px, "tried": tried}
-        best.seconds = float(sol.seconds) + seconds
-        best.iterations = int(sol.iterations) + sum(t["iterations"] for t in tried)
-        out[i] = best
+        other.stats["accel_weight"] = w
+        other.stats["loosened"] = {"kept": True, "reprojection_px_before": px, "tried": tried}
+        other.seconds += sol.seconds
+        other.iterations += sol.iterations
+        out[i] = other
         log.info(f"frames {sol.frames[0]}..{sol.frames[-1]}: {px:.1f} px from the images at the default "
-                 f"smoothness ({limit:.1f} px allowed); solved again with acceleration weight {best_w:g}: "
-                 f"{best_px:.1f} px")
+                 f"smoothness ({limit:.1f} px allowed); solved again with acceleration weight {w:g}: "
+                 f"{o_px:.1f} px")
     return out
 
 

@@ -129,8 +129,7 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
     list of SegmentSolution
         As ``solve_segments``; a re-solved segment's ``stats["start"]`` says
         which start its solution came from and what the other one reached;
-        over-smoothed segments are loosened (``discrepancy.loosen_over_smoothed``,
-        from the same start, the images' one for ``"auto"``).
+        over-smoothed segments are loosened (``discrepancy.loosen_over_smoothed``).
     """
     from .discrepancy import loosen_over_smoothed
     if solve is None:
@@ -142,7 +141,7 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
     if start != "auto":
         q0 = starting_motion(prob, start)
         solutions = solve(prob, log, physics=physics, q_init=q0)
-        return loosen_over_smoothed(prob, solutions, log, physics, start=q0)
+        return loosen_over_smoothed(prob, solutions, log, physics)
     solutions = _solve_auto(prob, log, physics, solve)
     return loosen_over_smoothed(prob, solutions, log, physics)
 

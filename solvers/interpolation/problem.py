@@ -193,12 +193,11 @@ class Settings:
         its place on the floor; farther is ``contact_off_floor``.
     loosen_px_factor : float
         A converged segment reprojecting more than this many times ``noise_px``
-        from its observations is over-smoothed: it is solved again with the
-        acceleration weight divided by 5, up to twice, and kept if it comes
+        from its observations is over-smoothed: it is solved again, warm, with
+        the acceleration weight divided by 5, and kept if it comes at least 10 %
         closer (``discrepancy.loosen_over_smoothed``; the segment's
         ``diagnostics.segments[*].accel_weight`` then says the weight).  0 turns
-        it off.  Measured: on table 1 only the DeepMimic run (4.3 px for 2 px
-        tracks) reaches 1.8 x 2 px.
+        it off.
     max_reprojection_px : float
         After the solve: the mean reprojection error of a segment above
         which the fit is ``poor_fit``.
@@ -236,7 +235,7 @@ class Settings:
     max_contact_shift_m: float = 0.05
     max_flight_s: float = 1.0
     max_contact_height_m: float = 0.06
-    loosen_px_factor: float = 1.8
+    loosen_px_factor: float = 1.5
     max_reprojection_px: float = 15.0
 
     def soft_ends_s(self):
