@@ -370,6 +370,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "contact_violation_m": float(sol.stats["contact_violation_m"])})
         if "accel_weight" in sol.stats:   # loosened (discrepancy.py): the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
+        if "loosened" in sol.stats:       # the try, kept or not
+            seg_diags[-1]["loosened"] = sol.stats["loosened"]
         if "refit" in sol.stats:        # its first pass, and how far its start's key pose moved
             seg_diags[-1]["refit"] = sol.stats["refit"]
     status, message = CONVERGED, ""

@@ -47,6 +47,9 @@ def test_an_over_smoothed_segment_is_loosened(jump15):
         assert seg_on[f]["reprojection_px_mean"] < 0.9 * seg_off[f]["reprojection_px_mean"]
         assert seg_on[f]["accel_weight"] == pr.Settings().accel_weight / LOOSEN_DIVISOR
         assert any(f"frames {f[0]}..{f[1]}" in t and "acceleration weight" in t for _, t in log.messages)
+        tried = seg_on[f]["loosened"]
+        assert tried["kept"] and tried["tried"]["status"] == "converged"
+        assert tried["reprojection_px_before"] > limit
     # the other segments are untouched, and nothing is loosened with the factor 0
     for f, d in seg_on.items():
         if f not in loosened:
