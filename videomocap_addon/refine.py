@@ -331,6 +331,18 @@ def merge_segment(previous, segment_result, actor_name, segment):
             diagnostics["reprojection_px_mean"] = float(finite.mean())
     else:
         diagnostics.pop("reprojection_px_per_frame", None)
+    # the per-segment entries (iterations, the acceleration weight a loosened segment keeps)
+    # of the re-solved span come from the re-solve
+    def span(d):
+        fr = d.get("frames") if isinstance(d, dict) else None
+        return fr if isinstance(fr, list) and len(fr) == 2 else None
+
+    inside = [d for d in (new.diagnostics.get("segments") or [])
+              if span(d) and segment.lo <= span(d)[0] and span(d)[1] <= segment.hi]
+    if inside:
+        kept = [d for d in (old.diagnostics.get("segments") or [])
+                if span(d) and not (segment.lo <= span(d)[0] and span(d)[1] <= segment.hi)]
+        diagnostics["segments"] = sorted(kept + inside, key=lambda d: span(d)[0])
     diagnostics["status"] = new.diagnostics.get("status", formats.CONVERGED)
     diagnostics["message"] = f"{segment.label} re-solved" + (
         f"; {new.diagnostics['message']}" if new.diagnostics.get("message") else "")

@@ -550,6 +550,16 @@ def test_merge_segment_replaces_only_the_segment():
     per = np.array(a.diagnostics["reprojection_px_per_frame"])
     assert np.all(per[inside] == 2.0) and np.all(per[~inside] == 1.0)
     assert a.diagnostics["message"].startswith("frames 10..20 re-solved") and notes == []
+    assert a.diagnostics.get("segments") == previous.actors[0].diagnostics.get("segments")
+    # the re-solved span's segment entries come from the re-solve, the others stay
+    old_segs = [{"frames": [1, 10], "iterations": 5}, {"frames": [10, 20], "iterations": 7},
+                {"frames": [20, 40], "iterations": 9}]
+    previous.actors[0].diagnostics["segments"] = old_segs
+    segment.actors[0].diagnostics["segments"] = [{"frames": [10, 20], "iterations": 3,
+                                                   "accel_weight": 600.0}]
+    merged, _ = refine.merge_segment(previous, segment, ACTOR, seg)
+    assert merged.actors[0].diagnostics["segments"] == [old_segs[0], {
+        "frames": [10, 20], "iterations": 3, "accel_weight": 600.0}, old_segs[2]]
     # at the motion's end the boundary keyframe is replaced too
     end = refine.Segment(35, 30, 40, keep_lo=True, keep_hi=False)
     merged, _ = refine.merge_segment(previous, formats.parse_result(_result_doc(range(30, 41), shift=1.0)),
