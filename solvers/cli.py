@@ -128,6 +128,14 @@ def build_parser():
                    help="weight of the penalty on how fast the total contact force changes (default "
                         "0; 15 smooths the spikes at heel strikes and lifts; not across a landing "
                         "from flight or a take-off)")
+    r.add_argument("--soft-ends", type=float, default=None, metavar="S",
+                   help="how long (s) the first and last frames of a contact that hands the weight "
+                        "over may find the foot above the floor, not pushing (default 0.03; 0 holds "
+                        "every marked contact frame)")
+    r.add_argument("--loosen", type=float, default=None, metavar="F",
+                   help="a segment whose motion reprojects more than F times the pixel noise from "
+                        "the images is solved again with a fifth of the smoothing (default 1.5; 0: "
+                        "never, one smoothing weight for all, as in the paper)")
     r.add_argument("--from", dest="previous", metavar="PREVIOUS.json", default=None,
                    help="re-solve from this previous result (of the same capture, with physics): "
                         "its bone lengths, camera and key poses are held, only the segments "
@@ -461,6 +469,14 @@ def _physics_settings(args):
         if not args.force_rate >= 0:
             raise _Exit(EXIT_INVALID, f"--force-rate {args.force_rate}: expected a weight >= 0")
         out["force_rate_weight"] = float(args.force_rate)
+    if args.soft_ends is not None:
+        if not 0 <= args.soft_ends < 10:
+            raise _Exit(EXIT_INVALID, f"--soft-ends {args.soft_ends}: expected seconds >= 0 (e.g. 0.03, or 0)")
+        out["contact_soft_ends_s"] = float(args.soft_ends)
+    if args.loosen is not None:
+        if not 0 <= args.loosen < 1e3:
+            raise _Exit(EXIT_INVALID, f"--loosen {args.loosen}: expected a factor >= 0 (e.g. 1.5, or 0)")
+        out["loosen_px_factor"] = float(args.loosen)
     return out
 
 

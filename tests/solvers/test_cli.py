@@ -418,6 +418,12 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
     for mode in ("auto", "hard", "refit"):
         status, _, err = main("reconstruct", capture_file, "-o", out, "--key-poses", mode, registry=registry)
         assert status == 0 and seen[-1].key_poses == mode, err
-    for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate")):
+    status, _, err = main("reconstruct", capture_file, "-o", out, "--soft-ends", "0", "--loosen", "0",
+                          registry=registry)
+    assert status == 0, err
+    assert (seen[-1].contact_soft_ends_s, seen[-1].loosen_px_factor) == (0.0, 0.0)
+    for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate"),
+                      (("--soft-ends", "-0.1"), "--soft-ends"), (("--loosen", "-1"), "--loosen"),
+                      (("--loosen", "nan"), "--loosen")):
         status, _, err = main("reconstruct", capture_file, "-o", out, *bad, registry=registry)
         assert status == 2 and assert_one_line(err).count(name) == 1, err
