@@ -74,6 +74,8 @@ def loosen_over_smoothed(prob, solutions, log, physics=True):
         if px <= limit:
             continue
         log.check_cancelled()
+        log.progress(1.0, f"frames {sol.frames[0]}..{sol.frames[-1]}: {px:.1f} px from the images; "
+                          "solving again with less smoothing")
         other = solve_segment(loose, loose.segment(i), cancel=log.cancelled, physics=physics, x_init=sol.x,
                               ipopt_options=dict(WARM_IPOPT))
         if other.status == "cancelled":
