@@ -20,7 +20,11 @@ paper's comparison:
 ``linear``        linear interpolation of the key poses in joint space;
 ``no image``      physics and smoothness, no image term (image weight 0);
 ``no physics``    image + smoothness + contact positions, no dynamics;
-``full``          the method: image + physics (root rows exact) + torques.
+``full``          the method: image + physics (root rows exact) + torques;
+``exact tracks``  the method on noise-free tracks (true key poses only): how near a
+                  motion that obeys the physics model comes to the recording;
+``recording``     the recorded motion itself (its flight |a - g| says how far it is
+                  from ballistic: the DeepMimic run falls at up to 3.9 g in flight).
 
 Figures: 3D joint error (cm, mean over frames and points); contact slide (mm,
 mean distance of a contact point from its place over its phase); ground
@@ -83,12 +87,14 @@ def load(name, quick):
     return m.rigidified()
 
 
-def scene(motion, seed=0, key_fraction=0.035, estimated=False):
+def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=None):
     """Capture, truth and keyframe result: the true key poses, or (``estimated``) the
-    keyframe stage's from keyframe annotations with the same 2 px noise."""
+    keyframe stage's from keyframe annotations with the same 2 px noise.
+    ``track_noise_px``: the tracks' noise (default ``NOISE_PX``)."""
     nk = max(2, int(round(key_fraction * motion.n_frames)) + 1)
+    track = NOISE_PX if track_noise_px is None else track_noise_px
     doc, truth = make_capture(motion, static_camera(motion), keyframes=nk,
-                              noise_px=NOISE_PX if estimated else 0.0, track_noise_px=NOISE_PX, seed=seed)
+                              noise_px=NOISE_PX if estimated else 0.0, track_noise_px=track, seed=seed)
     actor = doc["actors"][0]
     actor["observations"] = [o for o in actor["observations"]
                              if o["source"] != "track" or o["point"] in TRACKED]
@@ -158,6 +164,19 @@ def run_motion(name, quick, overrides=None, estimated=False):
         root = d.get("root_residual_force_N_max")
         rows[label] = metrics(a.dof_values, truth, lengths, mass, sole, capture, T,
                               d["status"], None if root is None else 100.0 * root / (mass * G))
+    if not estimated:
+        # the same method on exact tracks: how near a motion that obeys the physics model can
+        # come to this recording (its own flight |a-g| is in the "recording" row)
+        cap0, _, kr0 = scene(motion, track_noise_px=0.0)
+        t0 = time.perf_counter()
+        res = interpolate(cap0, kr0, Log(), pr.Settings(**over))
+        a = res.actors[0]
+        root = a.diagnostics.get("root_residual_force_N_max")
+        rows["exact tracks"] = metrics(a.dof_values, truth, lengths, mass, sole, cap0,
+                                       time.perf_counter() - t0, a.diagnostics["status"],
+                                       None if root is None else 100.0 * root / (mass * G))
+    rows["recording"] = metrics(truth.q[frames - 1], truth, truth.lengths, mass, truth.sole_heights,
+                                capture, 0.0, "-")
     info = (f"{name}: {motion.n_frames} frames at 30 fps, {len(keys)} keyframes "
             f"({100.0 * len(keys) / motion.n_frames:.1f} %), flight frames {int(motion.in_flight().sum())}")
     return info, rows
