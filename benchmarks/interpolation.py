@@ -153,7 +153,7 @@ def run_motion(name, quick, overrides=None, estimated=False):
     q_lin = linear_interpolation(keys, key_q, frames)
     rows["linear"] = metrics(q_lin, truth, lengths, mass, sole, capture, 0.0, "-")
     over = dict(overrides or {})
-    for label, settings, physics in (("no image", pr.Settings(image_weight=0.0, **over), True),
+    for label, settings, physics in (("no image", pr.Settings(**dict(over, image_weight=0.0)), True),
                                      ("no physics", pr.Settings(**over), False),
                                      ("full", pr.Settings(**over), True)):
         t0 = time.perf_counter()
