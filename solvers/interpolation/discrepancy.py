@@ -102,8 +102,10 @@ def segment_accel_weights(segments, default):
     """``{(first, last): accel_weight}`` of a result's ``diagnostics["segments"]`` that were loosened."""
     out = {}
     for d in segments or ():
-        w = d.get("accel_weight")
-        fr = d.get("frames")
-        if w is not None and fr and len(fr) == 2 and np.isfinite(w) and w != default:
+        if not isinstance(d, dict):
+            continue
+        w, fr = d.get("accel_weight"), d.get("frames")
+        number = isinstance(w, (int, float)) and not isinstance(w, bool)
+        if number and np.isfinite(w) and w > 0 and w != default and isinstance(fr, list) and len(fr) == 2:
             out[(int(fr[0]), int(fr[1]))] = float(w)
     return out

@@ -80,6 +80,7 @@ def test_loosen_setting_is_validated():
 def test_segment_accel_weights_reads_only_loosened_segments():
     segs = [{"frames": [1, 13]}, {"frames": [13, 25], "accel_weight": 600.0},
             {"frames": [25, 37], "accel_weight": 3000.0}, {"accel_weight": 100.0},
-            {"frames": [37, 40], "accel_weight": float("nan")}]
+            {"frames": [37, 40], "accel_weight": float("nan")}, {"frames": [40, 44], "accel_weight": "600"},
+            {"frames": [44, 48], "accel_weight": -1.0}, "not a segment"]
     assert segment_accel_weights(segs, 3000.0) == {(13, 25): 600.0}
     assert segment_accel_weights(None, 3000.0) == {}
