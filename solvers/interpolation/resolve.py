@@ -582,10 +582,31 @@ def merge_frames(prev, part, replaced, seconds, span):
     segs += list(d_new.get("segments") or [])
     d["segments"] = sorted(segs, key=lambda s: s.get("frames", [0])[0])
     for key in ("root_residual_force_N_max", "root_residual_torque_Nm_max",
-                "velocity_jump_at_keyframes_max", "ground_penetration_mm_max"):
+                "velocity_jump_at_keyframes_max", "ground_penetration_mm_max",
+                "flight_com_acceleration_error_max", "resimulation_qdd_defect_max",
+                "resimulation_drift_mm_max"):
         vals = [v for v in (d_old.get(key), d_new.get(key)) if isinstance(v, (int, float))]
         if vals:
             d[key] = float(max(vals))   # an upper bound: the old value covers replaced frames too
+    # per-segment drifts follow their segments; force spikes their frames
+    drift = {}
+    for dd in (d_old, d_new):
+        for sd, v in zip(dd.get("segments") or [], dd.get("resimulation_drift_mm_per_segment") or []):
+            if isinstance(sd, dict) and isinstance(sd.get("frames"), list):
+                drift[tuple(sd["frames"])] = v
+    if drift:
+        d["resimulation_drift_mm_per_segment"] = [drift.get(tuple(sd.get("frames", ())))
+                                                  for sd in d["segments"]]
+    replaced = {int(f) for f in frames[rep]}
+    spikes = sorted([int(f) for f in d_old.get("contact_force_spike_frames") or [] if int(f) not in replaced]
+                    + [int(f) for f in d_new.get("contact_force_spike_frames") or [] if int(f) in replaced])
+    if "contact_force_spike_frames" in d_old or "contact_force_spike_frames" in d_new:
+        d["contact_force_spike_frames"] = spikes
+        kept_old = any(int(f) not in replaced for f in d_old.get("contact_force_spike_frames") or [])
+        bws = [v for v, keep in ((d_old.get("contact_force_spike_bw_max"), kept_old),
+                                 (d_new.get("contact_force_spike_bw_max"), bool(d_new.get("contact_force_spike_frames"))))
+               if keep and isinstance(v, (int, float))]
+        d["contact_force_spike_bw_max"] = float(max(bws)) if bws else 0.0
     d["status"] = d_new.get("status", CONVERGED)
     d["message"] = d_new.get("message", "")
     d["warnings"] = list(d_new.get("warnings") or [])

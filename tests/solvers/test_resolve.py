@@ -119,6 +119,19 @@ def test_drag_re_solves_only_its_segment(solved):
     L = np.array([a.bone_lengths_m[n] for n in names.BONES])
     assert np.allclose(forward_kinematics(b.dof_values, L), b.joints_world, atol=1e-9)
     assert any("bone lengths held" in t for _, t in log.messages)
+    # the per-segment diagnostics follow their segments: the re-solved one's are new
+    segs_a = {tuple(d["frames"]): d for d in a.diagnostics["segments"]}
+    segs_b = [tuple(d["frames"]) for d in b.diagnostics["segments"]]
+    assert sorted(segs_b) == sorted(segs_a)
+    drift_a = dict(zip(segs_a, a.diagnostics["resimulation_drift_mm_per_segment"]))
+    drift_b = dict(zip(segs_b, b.diagnostics["resimulation_drift_mm_per_segment"]))
+    for f in segs_b:
+        if f != (lo, hi):
+            assert drift_b[f] == drift_a[f] or (drift_b[f] is None and drift_a[f] is None)
+    assert b.diagnostics["resimulation_qdd_defect_max"] >= 0.0
+    outside_spikes = [[f for f in d.diagnostics["contact_force_spike_frames"] if f < lo or f > hi]
+                      for d in (a, b)]
+    assert outside_spikes[0] == outside_spikes[1]
 
 
 def test_secondary_keyframe_is_fitted_with_the_lengths_held(solved):
@@ -405,3 +418,36 @@ def test_re_solve_uses_the_friction_it_is_given(solved, tmp_path):
     status = cli.main(["reconstruct", str(cap), "-o", str(out), "--from", str(prev), "--frames",
                        f"{frame}..{frame}", "--mu", "-1"], stdout=io.StringIO(), stderr=io.StringIO())
     assert status == cli.EXIT_INVALID
+
+
+def test_merge_takes_the_re_solved_segments_diagnostics(solved):
+    """Per-segment drifts, force spikes and upper bounds of the merged result: the re-solved
+    span's from the re-solve, the rest from the previous result."""
+    from dataclasses import replace as dc_replace
+    from solvers.interpolation.resolve import merge_frames
+    doc, _, previous = solved
+    a = previous.actors[0]
+    keys = _keys(doc)
+    lo, hi = keys[1], keys[2]
+    d_old = dict(a.diagnostics)
+    d_old["contact_force_spike_frames"] = [lo - 1, lo + 1]
+    d_old["contact_force_spike_bw_max"] = 3.0
+    d_old["resimulation_qdd_defect_max"] = 0.5
+    prev = dc_replace(a, diagnostics=d_old)
+    seg = next(d for d in a.diagnostics["segments"] if d["frames"] == [lo, hi])
+    d_new = {"segments": [dict(seg, iterations=1)], "resimulation_drift_mm_per_segment": [123.0],
+             "contact_force_spike_frames": [lo + 2], "contact_force_spike_bw_max": 9.5,
+             "resimulation_qdd_defect_max": 0.25, "status": "converged", "message": ""}
+    part = dc_replace(a, diagnostics=d_new)
+    replaced = [f for f in a.frames if lo <= f < hi]
+    merged = merge_frames(prev, part, replaced, 0.1, (lo, hi)).diagnostics
+    frames = [tuple(d["frames"]) for d in merged["segments"]]
+    drift = dict(zip(frames, merged["resimulation_drift_mm_per_segment"]))
+    old = dict(zip([tuple(d["frames"]) for d in a.diagnostics["segments"]],
+                   a.diagnostics["resimulation_drift_mm_per_segment"]))
+    assert drift[(lo, hi)] == 123.0
+    assert all(drift[f] == old[f] for f in frames if f != (lo, hi))
+    assert next(d for d in merged["segments"] if tuple(d["frames"]) == (lo, hi))["iterations"] == 1
+    assert merged["contact_force_spike_frames"] == [lo - 1, lo + 2]
+    assert merged["contact_force_spike_bw_max"] == 9.5
+    assert merged["resimulation_qdd_defect_max"] == 0.5      # an upper bound over both
