@@ -319,8 +319,11 @@ def merge_segment(previous, segment_result, actor_name, segment):
             point, f[o], np.concatenate([p[1] for p in contacts[point]])[o],
             np.concatenate([p[2] for p in contacts[point]])[o]))
 
-    diagnostics = dict(old.diagnostics)
-    per_old = diagnostics.get("reprojection_px_per_frame")
+    whole = set(np.asarray(old.frames).tolist()) <= set(np.asarray(new.frames).tolist())
+    # a warm re-solve (``solvers serve``) returns the whole motion, its diagnostics already
+    # merged by the solver (drifts per segment, force spikes by frame); a sliced one, the segment
+    diagnostics = dict(new.diagnostics if whole else old.diagnostics)
+    per_old = old.diagnostics.get("reprojection_px_per_frame")
     per_new = new.diagnostics.get("reprojection_px_per_frame")
     if (isinstance(per_old, list) and isinstance(per_new, list)
             and len(per_old) == len(old.frames) and len(per_new) == len(new.frames)):
@@ -339,18 +342,19 @@ def merge_segment(previous, segment_result, actor_name, segment):
 
     inside = [d for d in (new.diagnostics.get("segments") or [])
               if span(d) and segment.lo <= span(d)[0] and span(d)[1] <= segment.hi]
-    if inside:
+    if inside and not whole:
         kept = [d for d in (old.diagnostics.get("segments") or [])
                 if span(d) and not (segment.lo <= span(d)[0] and span(d)[1] <= segment.hi)]
         diagnostics["segments"] = sorted(kept + inside, key=lambda d: span(d)[0])
     diagnostics["status"] = new.diagnostics.get("status", formats.CONVERGED)
     diagnostics["message"] = f"{segment.label} re-solved" + (
         f"; {new.diagnostics['message']}" if new.diagnostics.get("message") else "")
-    timings = dict(diagnostics.get("timings_s") or {})
-    for k, v in (new.diagnostics.get("timings_s") or {}).items():
-        if isinstance(v, (int, float)):
-            timings[f"refine_{k}"] = v
-    diagnostics["timings_s"] = timings
+    if not whole:
+        timings = dict(diagnostics.get("timings_s") or {})
+        for k, v in (new.diagnostics.get("timings_s") or {}).items():
+            if isinstance(v, (int, float)):
+                timings[f"refine_{k}"] = v
+        diagnostics["timings_s"] = timings
 
     lengths_old = np.array([old.bone_lengths_m.get(b, np.nan) for b in names.BONES])
     lengths_new = np.array([new.bone_lengths_m.get(b, np.nan) for b in names.BONES])

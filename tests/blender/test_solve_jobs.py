@@ -560,6 +560,19 @@ def test_merge_segment_replaces_only_the_segment():
     merged, _ = refine.merge_segment(previous, segment, ACTOR, seg)
     assert merged.actors[0].diagnostics["segments"] == [old_segs[0], {
         "frames": [10, 20], "iterations": 3, "accel_weight": 600.0}, old_segs[2]]
+    # a warm re-solve returns the whole motion with its diagnostics merged by the solver:
+    # those are kept (force spikes by frame, drifts per segment), the frames still from the span
+    whole = formats.parse_result(_result_doc(range(1, 41), shift=1.0))
+    whole.actors[0].diagnostics.update(contact_force_spike_frames=[15], segments=old_segs,
+                                       resimulation_drift_mm_per_segment=[1.0, 2.0, 3.0])
+    merged, _ = refine.merge_segment(previous, whole, ACTOR, seg)
+    d = merged.actors[0].diagnostics
+    assert d["contact_force_spike_frames"] == [15] and d["segments"] == old_segs
+    assert d["resimulation_drift_mm_per_segment"] == [1.0, 2.0, 3.0]
+    assert d["message"].startswith("frames 10..20 re-solved")
+    inside = (merged.actors[0].frames > 10) & (merged.actors[0].frames < 20)
+    assert np.all(merged.actors[0].dof_values[inside] == 1.0)
+    assert np.all(merged.actors[0].dof_values[~inside] == 0.0)
     # at the motion's end the boundary keyframe is replaced too
     end = refine.Segment(35, 30, 40, keep_lo=True, keep_hi=False)
     merged, _ = refine.merge_segment(previous, formats.parse_result(_result_doc(range(30, 41), shift=1.0)),
