@@ -44,6 +44,29 @@ class ResimulationReport:
                 "resimulation_horizon_frames": int(self.horizon_frames)}
 
 
+class _Buffered:
+    """A casadi Function called through fixed numpy buffers (no conversions per call).
+
+    The open-loop simulation calls the one-frame functions 80 times per segment: through
+    ``Function.__call__`` 0.34 ms a step, most of it converting arguments.
+    """
+
+    def __init__(self, fn):
+        self.buf, self.trigger = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, o in enumerate(self.out):
+            self.buf.set_res(i, memoryview(o))
+
+    def __call__(self, *args):
+        for a, v in zip(self.args, args):
+            a[:] = np.ravel(np.asarray(v, float), order="F")
+        self.trigger()
+        return self.out
+
+
 class _ForwardDynamics:
     def __init__(self, prob, fixed_points, batch):
         import casadi as ca
@@ -56,6 +79,24 @@ class _ForwardDynamics:
                        prob.settings.mu, prob.mass_kg * 9.81)
         self.mg = prob.mass_kg * 9.81
         self.ca = ca
+        if batch == 1:
+            mm = mass_matrix_function()
+            self.V1, self.M1 = _Buffered(values), _Buffered(mm)
+            sp = mm.sparsity_out(0)
+            self._m_rows, self._m_cols = np.array(sp.row()), np.array(sp.get_col())
+
+    def qdd1(self, q, qd, u, zf, cam):
+        """:meth:`qdd` of one state (1, 37) through buffers: the same numbers, faster."""
+        z = np.concatenate([q[0], qd[0], np.zeros(N_DOFS), zf[0]])
+        _, u0, root0, _ = self.V1(z, *self.consts, cam)
+        rhs = -np.concatenate([root0 * self.mg, u0])
+        rhs[N_ROOT_DOFS:] += u[0]
+        M = np.zeros((N_DOFS, N_DOFS))
+        M[self._m_rows, self._m_cols] = self.M1(q[0], self.prob.lengths, self.prob.params)[0]
+        try:
+            return np.linalg.solve(M, rhs)[None, :]
+        except np.linalg.LinAlgError:
+            return np.full_like(q, np.nan)
 
     def qdd(self, q, qd, u, zf, cam):
         """Accelerations (B, 37) for states (B, 37), torques (B, 31), force parts (B, nzf)."""
@@ -112,7 +153,7 @@ def resimulate(prob, solutions, horizon=10, substeps=2):
 
         def acc(t, q, qd):
             u, zf = inputs(t)
-            return fd1.qdd(q, qd, u, zf, cam)
+            return fd1.qdd1(q, qd, u, zf, cam)
 
         drift = 0.0
         for step in range(k * substeps):

@@ -197,6 +197,25 @@ def test_jump_obeys_physics_and_fits_the_images(jump):
         assert np.allclose(a.dof_values[i], truth.q[k - 1], atol=1e-9)
 
 
+def test_one_state_forward_dynamics_equals_the_batched_one(jump):
+    """The open-loop simulation's buffered one-state path gives the batched numbers."""
+    from solvers.interpolation import framemodel
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.init import solve_with_start
+    from solvers.interpolation.resimulate import _ForwardDynamics
+    _, capture, _, kr, _, _ = jump
+    prob = pr.build_problem(capture, kr, "athlete")
+    sol = solve_with_start(prob, Log())[0]
+    fd = _ForwardDynamics(prob, sol.fixed_points, 1)
+    cam = np.zeros((framemodel.N_CAM, 1))
+    cam[11] = cam[12] = 1.0
+    for t in (0, len(sol.frames) // 2, len(sol.frames) - 1):
+        args = (sol.q[t:t + 1], sol.qd[t:t + 1], sol.u[t:t + 1], sol.z_forces[t:t + 1], cam)
+        a, b = fd.qdd(*args), fd.qdd1(*args)
+        assert a.shape == b.shape == (1, 37) and np.all(np.isfinite(a))
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
 def test_jump_forces_carry_the_body(jump):
     """Contact forces explain the whole-body motion: the world force that inverse dynamics
     (the numpy twin) needs at the root equals their sum, frame by frame."""
