@@ -50,6 +50,8 @@ from solvers import names, stages  # noqa: E402
 from solvers.scenes import make_capture, static_camera  # noqa: E402
 from solvers.scenes import opensim  # noqa: E402
 
+from benchmarks.settings_options import add_settings_options, settings_overrides  # noqa: E402
+
 EVALDATA = os.environ.get("VIDEOMOCAP_EVALDATA", str(ROOT.parent / "shared" / "evaldata"))
 
 # (loader, full window, quick window) on the recording's clock (s)
@@ -335,13 +337,7 @@ def main(argv=None):
                    help="static camera with known pose and focal length, or neither (paper §4.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write each capture and result here")
-    p.add_argument("--key-poses", choices=("hard", "refit", "soft"), default=None,
-                   help="the interpolation's Settings.key_poses (default: the Settings default, auto: "
-                        "refit for the keyframe stage's key poses)")
-    p.add_argument("--force-rate", type=float, default=None,
-                   help="the interpolation's Settings.force_rate_weight (default: the Settings default, 0)")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="any other Settings field of the interpolation (a number), e.g. accel_weight=24000")
+    add_settings_options(p, ("hard", "refit", "soft"), "the interpolation")
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
         print(f"error: {EVALDATA}/opensim not found; set VIDEOMOCAP_EVALDATA to the evaldata folder",
@@ -349,18 +345,9 @@ def main(argv=None):
         return 2
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-    settings = {}
-    if args.key_poses is not None:
-        settings["key_poses"] = args.key_poses
-    if args.force_rate is not None:
-        settings["force_rate_weight"] = args.force_rate
-    for item in args.set:
-        name, _, value = item.partition("=")
-        try:
-            settings[name] = float(value)
-        except ValueError:
-            print(f"error: --set {item}: expected NAME=NUMBER", file=sys.stderr)
-            return 2
+    settings = settings_overrides(args)
+    if settings is None:
+        return 2
     rows = []
     for trial in (("walk", "run") if args.trial == "all" else (args.trial,)):
         loader, full, quick = TRIALS[trial]

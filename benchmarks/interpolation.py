@@ -64,6 +64,8 @@ from solvers.scenes.cameras import static_camera  # noqa: E402
 from solvers.scenes.capture_builder import make_capture  # noqa: E402
 from solvers.skeleton import DOF_NAMES, forward_kinematics  # noqa: E402
 
+from benchmarks.settings_options import add_settings_options, settings_overrides  # noqa: E402
+
 G = 9.81
 NOISE_PX = 2.0
 TRACKED = ("head", "pelvis", "elbow.L", "elbow.R", "wrist.L", "wrist.R", "knee.L", "knee.R",
@@ -275,28 +277,14 @@ def main(argv=None):
     ap.add_argument("--motions", default="cmu,jump,run,walk")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--key-poses", choices=("auto", "hard", "refit", "soft"), default=None,
-                    help="table 1's Settings.key_poses (default: the Settings default)")
-    ap.add_argument("--force-rate", type=float, default=None,
-                    help="table 1's Settings.force_rate_weight (default: the Settings default)")
+    add_settings_options(ap, ("auto", "hard", "refit", "soft"), "table 1")
     ap.add_argument("--estimated-keys", action="store_true",
                     help="table 1 with the keyframe stage's key poses (keyframe annotations with "
                          "2 px noise) instead of the true ones: the whole pipeline after tracking")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="any other Settings field of table 1 (a number), e.g. loosen_px_factor=1.5")
     args = ap.parse_args(argv)
-    overrides = {}
-    if args.key_poses is not None:
-        overrides["key_poses"] = args.key_poses
-    if args.force_rate is not None:
-        overrides["force_rate_weight"] = args.force_rate
-    for item in args.set:
-        name, _, value = item.partition("=")
-        try:
-            overrides[name] = float(value)
-        except ValueError:
-            print(f"error: --set {item}: expected NAME=NUMBER", file=sys.stderr)
-            return 2
+    overrides = settings_overrides(args)
+    if overrides is None:
+        return 2
     if not evaldata().is_dir():
         print(f"evaldata not found at {evaldata()}; set VIDEOMOCAP_EVALDATA")
         return 2
