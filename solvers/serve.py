@@ -16,8 +16,8 @@ Requests (stdin)::
     {"op": "shutdown"}      (or end of stdin) exit once the running solve is over
 
 ``frames`` is ``[lo, hi]`` or the text ``"lo..hi"``; ``refit_keys``, ``mu`` (the
-ground friction, as ``reconstruct --mu``) and ``force_rate`` (as ``reconstruct
---force-rate``) are optional.  Answers (stdout), each with the request's ``id``::
+ground friction, as ``reconstruct --mu``), ``force_rate`` (as ``reconstruct
+--force-rate``) and ``soft_ends`` (as ``reconstruct --soft-ends``) are optional.  Answers (stdout), each with the request's ``id``::
 
     {"event": "ready", "pid": 123, "warm_s": 0.4}                 once, at start
     {"id": 7, "event": "progress", "fraction": 0.5, "text": "..."}
@@ -226,11 +226,18 @@ class Server:
                                      and 0 <= rate < 1e6):
             raise cli._Exit(cli.EXIT_INVALID, f"force_rate: expected a weight >= 0 (as reconstruct "
                                               f"--force-rate), got {rate!r}")
+        soft = req.get("soft_ends")
+        if soft is not None and not (isinstance(soft, (int, float)) and not isinstance(soft, bool)
+                                     and 0 <= soft < 10):
+            raise cli._Exit(cli.EXIT_INVALID, f"soft_ends: expected seconds >= 0 (as reconstruct "
+                                              f"--soft-ends), got {soft!r}")
         settings = {}
         if mu is not None:
             settings["mu"] = float(mu)
         if rate is not None:
             settings["force_rate_weight"] = float(rate)
+        if soft is not None:
+            settings["contact_soft_ends_s"] = float(soft)
         capture = cli._load(capture_path, "capture")
         runner.source = capture_path
         cli._check_output(output, capture_path)

@@ -342,6 +342,8 @@ class VIDEOMOCAP_PT_solver(_Panel, bpy.types.Panel):
         sub = col.column()
         sub.active = context.scene.videomocap.use_physics
         sub.prop(context.scene.videomocap, "physics_mode")
+        sub.prop(context.scene.videomocap, "soft_contact_ends")
+        sub.prop(context.scene.videomocap, "adaptive_smoothing")
 
 
 class VIDEOMOCAP_PT_capture_file(_Panel, bpy.types.Panel):

@@ -142,6 +142,18 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                 "(measured on walking: 3.7 % instead of 48 % of body weight error); landings "
                 "from a flight keep their impact; the fit to the images is a little looser")],
         description="How the physics treats the key poses")
+    soft_contact_ends: BoolProperty(
+        name="Soft Contact Ends", default=True,
+        description="A foot handing the weight over may touch down or lift a frame off its "
+                    "marked contact, and does not push while off the floor (marked contacts "
+                    "tend to begin a frame early; measured on walking: ground force error 48 % "
+                    "instead of 64 % of body weight). Off: every marked contact frame is held")
+    adaptive_smoothing: BoolProperty(
+        name="Adaptive Smoothing", default=True,
+        description="Solve again with less smoothing a stretch whose motion stays well above "
+                    "the tracking noise in the images, such as a fast stride between keyframes "
+                    "far apart (measured on a recorded run: 3D error 8.0 -> 5.9 cm). Off: one "
+                    "smoothing weight for the whole clip, as in the paper")
     show_overlay: BoolProperty(
         name="Skeleton Overlay", default=True,
         description="Draw the annotated skeleton over the frame in the Clip Editor")

@@ -111,7 +111,7 @@ def can_warm_start(previous_actor, keyframes):
 
 
 def warm_request(capture, actor_name, frame, capture_path, previous_path, output_path, mu=None,
-                 force_rate=None):
+                 force_rate=None, soft_ends=None):
     """The ``resolve`` request of a correction at ``frame``, and its :class:`Segment`.
 
     Parameters
@@ -123,9 +123,10 @@ def warm_request(capture, actor_name, frame, capture_path, previous_path, output
         Clip frame of the correction (a drag, or a new or corrected keyframe).
     capture_path, previous_path, output_path : str
         Files of the request (the previous result is one actor's result document).
-    mu, force_rate : float, optional
-        The Solver panel's friction and force-rate weight (``reconstruct --mu``,
-        ``--force-rate``): a re-solve uses the physics of the solve it corrects.
+    mu, force_rate, soft_ends : float, optional
+        The Solver panel's friction, force-rate weight and soft-contact-ends length
+        (``reconstruct --mu``, ``--force-rate``, ``--soft-ends``): a re-solve uses the
+        physics of the solve it corrects.
 
     Returns
     -------
@@ -151,6 +152,8 @@ def warm_request(capture, actor_name, frame, capture_path, previous_path, output
         request["mu"] = float(mu)
     if force_rate is not None:
         request["force_rate"] = float(force_rate)
+    if soft_ends is not None:
+        request["soft_ends"] = float(soft_ends)
     return request, segment
 
 

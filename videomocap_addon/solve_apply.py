@@ -220,7 +220,16 @@ def _physics_args(settings):
         args += ["--key-poses", "refit"]
     if force_rate(settings) is not None:
         args += ["--force-rate", f"{force_rate(settings):g}"]
+    if not settings.soft_contact_ends:
+        args += ["--soft-ends", "0"]
+    if not settings.adaptive_smoothing:
+        args += ["--loosen", "0"]
     return args
+
+
+def soft_ends(settings):
+    """The soft-contact-ends length the Solver settings ask for (s), or None (the default)."""
+    return None if settings.soft_contact_ends else 0.0
 
 
 def _steps(plan, folder, frame, stage, use_physics, track_frame=None, physics_args=()):

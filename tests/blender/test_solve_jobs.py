@@ -496,6 +496,9 @@ def test_warm_request_and_when_a_result_can_seed_it():
     assert req["mu"] == 0.45 and "force_rate" not in req   # the Solver panel's friction goes along
     req, _ = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json", force_rate=15.0)
     assert req["force_rate"] == 15.0                 # and Smooth Forces
+    assert "soft_ends" not in req
+    req, _ = refine.warm_request(capture, ACTOR, 12, "c.json", "p.json", "o.json", soft_ends=0.0)
+    assert req["soft_ends"] == 0.0                   # and Soft Contact Ends off
     with pytest.raises(refine.RefineError, match="outside the keyframes"):
         refine.warm_request(capture, ACTOR, 31, "c.json", "p.json", "o.json")
     with pytest.raises(refine.RefineError, match="no actor 'nobody'"):
@@ -788,8 +791,20 @@ def test_solver_settings_reach_the_physics_command(clip):
     try:
         args = job.steps[0].args
         assert args[args.index("--mu") + 1] == "0.8" and "--key-poses" not in args
+        assert "--soft-ends" not in args and "--loosen" not in args     # the solver's defaults
     finally:
         job.cleanup()
+    # Soft Contact Ends and Adaptive Smoothing off: the paper's plain method
+    settings.soft_contact_ends = settings.adaptive_smoothing = False
+    job, plan, _ = solve_apply.prepare(context, "INTERPOLATE", clip, [ACTOR])
+    try:
+        args = job.steps[0].args
+        assert args[args.index("--soft-ends") + 1] == "0" and args[args.index("--loosen") + 1] == "0"
+    finally:
+        job.cleanup()
+    assert solve_apply.soft_ends(settings) == 0.0
+    settings.soft_contact_ends = settings.adaptive_smoothing = True
+    assert solve_apply.soft_ends(settings) is None
     settings.friction_mu = 0.5
     for mode, key_poses, rate in (('HELD', "hard", None), ('REFINED', "refit", 15.0)):
         settings.physics_mode = mode

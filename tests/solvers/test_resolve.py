@@ -359,6 +359,13 @@ def test_server_re_solves_cancels_and_stays_alive(solved, tmp_path):
         client.send(dict(req, id=10, force_rate=50.0, output=str(smooth)))
         assert client.until_done(10)[-1]["exit"] == 0
         assert _force_steps(load_result(str(smooth)).actors[0]) < _force_steps(first.actors[0])
+        # so does the soft-contact-ends length
+        client.send(dict(req, id=11, soft_ends="0"))
+        done = client.until_done(11)[-1]
+        assert done["exit"] == 2 and done["error"].startswith("soft_ends:"), done
+        held = tmp_path / "held.json"
+        client.send(dict(req, id=12, soft_ends=0.0, output=str(held)))
+        assert client.until_done(12)[-1]["exit"] == 0 and held.exists()
         client.send({"op": "shutdown"})
         assert client.proc.wait(timeout=30) == 0
     finally:

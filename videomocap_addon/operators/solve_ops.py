@@ -237,7 +237,8 @@ def prepare_segment(context, clip, actor_name, frame):
         request, segment = refine.warm_request(capture, actor_name, frame, capture_path,
                                                previous_path, output,
                                                mu=context.scene.videomocap.friction_mu,
-                                               force_rate=solve_apply.force_rate(context.scene.videomocap))
+                                               force_rate=solve_apply.force_rate(context.scene.videomocap),
+                                               soft_ends=solve_apply.soft_ends(context.scene.videomocap))
         # compact JSON: these files are read by the solver only, and a long clip's
         # indented text takes a noticeable part of a re-solve to write
         formats.write_text_atomic(capture_path, json.dumps(capture, separators=(",", ":")))
