@@ -149,7 +149,7 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                     "tend to begin a frame early; measured on walking: ground force error 48 % "
                     "instead of 64 % of body weight). Off: every marked contact frame is held")
     adaptive_smoothing: BoolProperty(
-        name="Adaptive Smoothing", default=True,
+        name="Auto Smoothing", default=True,
         description="Solve again with less smoothing a stretch whose motion stays well above "
                     "the tracking noise in the images, such as a fast stride between keyframes "
                     "far apart (measured on a recorded run: 3D error 8.0 -> 5.9 cm). Off: one "

@@ -794,7 +794,7 @@ def test_solver_settings_reach_the_physics_command(clip):
         assert "--soft-ends" not in args and "--loosen" not in args     # the solver's defaults
     finally:
         job.cleanup()
-    # Soft Contact Ends and Adaptive Smoothing off: the paper's plain method
+    # Soft Contact Ends and Auto Smoothing off: the paper's plain method
     settings.soft_contact_ends = settings.adaptive_smoothing = False
     job, plan, _ = solve_apply.prepare(context, "INTERPOLATE", clip, [ACTOR])
     try:
