@@ -284,6 +284,40 @@ def mapped(fn, n, reduce_in=(), threads=True):
     return fn.map(f"{fn.name()}_map", "serial", n, list(reduce_in), [])
 
 
+class Buffered:
+    """A casadi Function evaluated into fixed numpy buffers: no conversions per call.
+
+    ``args[i]`` / ``out[i]`` are the inputs and outputs, flat in casadi's (column-major)
+    order; :meth:`set` fills an input once (a constant), a call fills the ones it is
+    given from the first and evaluates.  Through ``Function.__call__`` the conversions
+    are most of a small Function's time (the re-simulation's one-frame step: 0.35
+    against 0.15 ms).
+    """
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.buf, self.trigger = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, o in enumerate(self.out):
+            self.buf.set_res(i, memoryview(o))
+
+    def set(self, i, value):
+        """Fill input ``i`` (checked against its size)."""
+        a = np.ravel(np.asarray(value, float), order="F")
+        if a.size != self.args[i].size:
+            raise ValueError(f"{self.fn.name()} input {i}: {a.size} values, expected {self.args[i].size}")
+        self.args[i][:] = a
+
+    def __call__(self, *args):
+        for i, v in enumerate(args):
+            self.args[i][:] = np.ravel(np.asarray(v, float), order="F")
+        self.trigger()
+        return self.out
+
+
 @lru_cache(maxsize=None)
 def frame_functions(fixed_points=()):
     """Build (once per process) the frame Functions for a set of fixed-contact points.

@@ -57,23 +57,14 @@ class _Mapped:
         # the constants (lengths, parameters, sole heights, mu, m g) are shared by all frames
         self.fn = framemodel.mapped(fn, n, range(1, 1 + len(consts)), threads)
         self.n = n
-        self.buf, self.trigger = self.fn.buffer()
-        self.z = np.zeros(self.fn.nnz_in(0))
-        self.buf.set_arg(0, memoryview(self.z))
-        self._keep = []
+        self.b = framemodel.Buffered(self.fn)
         for i, c in enumerate(list(consts) + [cam], start=1):
-            a = np.ascontiguousarray(np.asarray(c, float).ravel(order="F"))
-            if a.size != self.fn.nnz_in(i):
-                raise ValueError(f"frame function input {i}: {a.size} values, expected {self.fn.nnz_in(i)}")
-            self._keep.append(a)
-            self.buf.set_arg(i, memoryview(a))
-        self.out = [np.zeros(self.fn.nnz_out(i)) for i in range(self.fn.n_out())]
-        for i, o in enumerate(self.out):
-            self.buf.set_res(i, memoryview(o))
+            self.b.set(i, c)
+        self.out = self.b.out
 
     def __call__(self, Z):
-        self.z[:] = Z.ravel(order="F")
-        self.trigger()
+        self.b.args[0][:] = Z.ravel(order="F")
+        self.b.trigger()
         return self.out
 
     def frames(self, i, rows, cols=1):

@@ -44,29 +44,6 @@ class ResimulationReport:
                 "resimulation_horizon_frames": int(self.horizon_frames)}
 
 
-class _Buffered:
-    """A casadi Function called through fixed numpy buffers (no conversions per call).
-
-    The open-loop simulation calls the one-frame functions 80 times per segment: through
-    ``Function.__call__`` 0.34 ms a step, most of it converting arguments.
-    """
-
-    def __init__(self, fn):
-        self.buf, self.trigger = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, o in enumerate(self.out):
-            self.buf.set_res(i, memoryview(o))
-
-    def __call__(self, *args):
-        for a, v in zip(self.args, args):
-            a[:] = np.ravel(np.asarray(v, float), order="F")
-        self.trigger()
-        return self.out
-
-
 class _ForwardDynamics:
     def __init__(self, prob, fixed_points, batch):
         import casadi as ca
@@ -81,7 +58,7 @@ class _ForwardDynamics:
         self.ca = ca
         if batch == 1:
             mm = mass_matrix_function()
-            self.V1, self.M1 = _Buffered(values), _Buffered(mm)
+            self.V1, self.M1 = framemodel.Buffered(values), framemodel.Buffered(mm)
             sp = mm.sparsity_out(0)
             self._m_rows, self._m_cols = np.array(sp.row()), np.array(sp.get_col())
 
