@@ -413,7 +413,8 @@ class Oracle:
         any frame rate."""
         lay, n = self.lay, self.n
         self.rate_A = None
-        w = float(getattr(self.s, "force_rate_weight", 0.0))
+        # build_problem decides None per actor; a problem given other settings later decides here
+        w = self.s.for_flights(self.prob.flights).force_rate_weight
         if not w or n < 2 or not lay.n_force:
             return
         D = framemodel.friction_basis(self.s.mu)               # (3, N_BASIS)

@@ -352,6 +352,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
     s = prob.settings
     q = _stitch(prob, solutions, "q")
     u = _stitch(prob, solutions, "u")
+    rate = float(prob.settings.for_flights(prob.flights).force_rate_weight)
     root = _stitch(prob, solutions, "root")
     X = forward_kinematics(q, prob.lengths)
     mean_px, per_frame, per_point = _reprojection(prob, X)
@@ -367,7 +368,9 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "seconds": round(float(sol.seconds), 3), "ipopt_status": sol.ipopt_status,
                           "reprojection_px_mean": round(seg_px, 3),
                           "root_violation": float(sol.stats["root_violation"]),
-                          "contact_violation_m": float(sol.stats["contact_violation_m"])})
+                          "contact_violation_m": float(sol.stats["contact_violation_m"]),
+                          # decided per actor when not given (Settings.for_flights)
+                          "force_rate_weight": rate})
         if "accel_weight" in sol.stats:   # loosened (discrepancy.py): the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not

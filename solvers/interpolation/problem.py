@@ -46,6 +46,9 @@ G = 9.81
 KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 # Settings.contact_soft_ends_s's default
 SOFT_ENDS_S = 0.03
+# Settings.force_rate_weight's default for an actor that is never in the air (walking,
+# standing; docs/design/interpolation.md, "The force rate for grounded motion")
+GROUNDED_FORCE_RATE = 3.0
 
 
 @dataclass(frozen=True)
@@ -82,14 +85,22 @@ class Settings:
         then reproject far above the noise or do not converge (measured: the run
         14.6 -> 8.1 cm, the others unchanged); ``propagated`` always from those
         fits; ``linear`` never.
-    force_rate_weight : float
+    force_rate_weight : float or None
         Weight (s) on the integral over time of the squared rate of change of
         the total contact force (units of ``m g`` per s; the sum over frames
         of ``|F(t+1) - F(t)|^2 / dt``): damps the one- or two-frame spikes of
-        several body weights at heel strikes and lifts.  0 by default: real
-        landings are impulsive (with 15 the CMU and DeepMimic jumps' joint
-        error rose to 9.6 cm); 15 took the OpenSim walk with soft key poses
-        from 66 to 6.8 % body weight.
+        several body weights at heel strikes and lifts.  Never across a
+        flight's ends nor for ``oracle.LANDING_IMPACT_S`` after a landing.
+        None (the default): ``GROUNDED_FORCE_RATE`` for an actor whose
+        contacts leave no frame in the air (a walk: the ground's push changes
+        smoothly), 0 for one that flies (jumps and runs: with the rate their
+        joint error rose, table 1 with true key poses in session 5 CMU 2.92 ->
+        3.15 cm at 15, and at 3 the CMU clip did not converge);
+        :meth:`for_flights` decides (``build_problem``).  Measured with the
+        session-6 code: the OpenSim walk's vertical GRF error 47.5 % body
+        weight at 0, 10.8 at 1, 8.1 at 2, 6.7 at 3; table 1's DeepMimic walk
+        4.72 / 5.04 / 5.25 / 5.39 cm (that recording loops with a one-frame
+        step of 1.07 body weights, which the rate smooths away).
     contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far
@@ -213,7 +224,7 @@ class Settings:
     accel_weight: float = 3000.0
     force_weight: float = 1e-3
     prior_weight: float = 10.0
-    force_rate_weight: float = 0.0
+    force_rate_weight: float = None
     contact_soft_ends_s: float = SOFT_ENDS_S
     start: str = "auto"
     contact_breaks: bool = False
@@ -270,13 +281,33 @@ class Settings:
             out = replace(out, key_poses="hard" if key_pose_sigma is None else "refit")
         return out
 
+    def for_flights(self, flights):
+        """These settings with ``force_rate_weight`` decided for an actor's flights.
+
+        Parameters
+        ----------
+        flights : list of (int, int)
+            The actor's airborne frame ranges (``_flights``).
+
+        Returns
+        -------
+        Settings
+            ``force_rate_weight`` a float: as given, else ``GROUNDED_FORCE_RATE``
+            when ``flights`` is empty and 0 when it is not.
+        """
+        if self.force_rate_weight is not None:
+            return replace(self, force_rate_weight=float(self.force_rate_weight))
+        return replace(self, force_rate_weight=0.0 if flights else GROUNDED_FORCE_RATE)
+
     def validate(self):
         """Raise ValueError naming the first bad setting."""
         checks = [("mu", self.mu > 0), ("robust_scale_px", self.robust_scale_px > 0),
                   ("noise_px", self.noise_px > 0), ("image_weight", self.image_weight >= 0),
                   ("torque_weight", self.torque_weight >= 0),
                   ("accel_weight", self.accel_weight >= 0), ("force_weight", self.force_weight >= 0),
-                  ("force_rate_weight", self.force_rate_weight >= 0),
+                  ("force_rate_weight", self.force_rate_weight is None or (
+                      isinstance(self.force_rate_weight, (int, float))
+                      and 0 <= float(self.force_rate_weight) < float("inf"))),
                   ("loosen_px_factor", self.loosen_px_factor >= 0),
                   ("contact_soft_ends_s", self.contact_soft_ends_s is None or (
                       isinstance(self.contact_soft_ends_s, (int, float))
@@ -840,6 +871,7 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     warnings = []
     ground, fixed, distance = _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warnings)
     flights = _flights(frames, ground, fixed, fps, settings)
+    settings = settings.for_flights(flights)
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
                         distance, flights, settings, warnings)
