@@ -90,6 +90,10 @@ def _window_mask(mask_z, lay, n_rows):
 
 
 LANDING_IMPACT_S = 0.1
+# how firmly a segment's end force is drawn to its neighbour's at the shared keyframe
+# (Segment.end_forces), relative to a frame pair of the force rate; measured on the OpenSim
+# walk's full trial (rate 3): x1 10.9 %, x10 10.1 %, x100 10.0 % body weight, none 15.8 %
+END_FORCE_WEIGHT = 10.0
 
 
 @lru_cache(maxsize=None)
@@ -436,8 +440,29 @@ class Oracle:
                     rows += [r0 + c for c in range(3)]
                     cols += lay.ffix_idx[t, j].tolist()
                     vals += [sign] * 3
+        # a segment's end drawn to the force its neighbour has at the shared keyframe
+        # (Segment.end_forces): rows 3 (n - 1) .. after the frame pairs
+        ends = [(t, np.asarray(F, float)) for t, F in ((0, self.seg.end_forces[0]),
+                                                         (n - 1, self.seg.end_forces[1]))
+                if F is not None]
         m = 3 * (n - 1)
-        self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m, lay.nx))
+        for e, (t, F) in enumerate(ends):
+            r0 = m + 3 * e
+            for k in range(framemodel.N_APPLY):
+                if lay.beta_idx[t, k, 0] < 0:
+                    continue
+                for c in range(3):
+                    rows += [r0 + c] * framemodel.N_BASIS
+                    cols += lay.beta_idx[t, k].tolist()
+                    vals += D[c].tolist()
+            for j in range(len(lay.fixed_points)):
+                if lay.ffix_idx[t, j, 0] < 0:
+                    continue
+                rows += [r0 + c for c in range(3)]
+                cols += lay.ffix_idx[t, j].tolist()
+                vals += [1.0] * 3
+        m_all = m + 3 * len(ends)
+        self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m_all, lay.nx))
         # a landing is an impulse and a take-off ends the push: no rate across a flight's ends
         # (with the rate there the jumps' landings were spread out and the joint error rose)
         touching = np.array([(lay.beta_idx[t, :, 0] >= 0).any() or
@@ -449,8 +474,12 @@ class Oracle:
         for t in range(1, n):
             if touching[t] and not touching[t - 1]:
                 pair_w[t:t + free] = 0.0
-        self.rate_W = self.sp.diags(np.repeat(pair_w, 3), format="csr")
-        self.rate_b = np.zeros(m)
+        # an end takes END_FORCE_WEIGHT x the weight of the frame pair beside it (none across a
+        # flight's end or in a landing's impact), and only where it touches
+        end_w = [END_FORCE_WEIGHT * (pair_w[0] if t == 0 else pair_w[n - 2]) if touching[t] else 0.0
+                 for t, _ in ends]
+        self.rate_W = self.sp.diags(np.repeat(np.concatenate([pair_w, end_w]), 3), format="csr")
+        self.rate_b = np.concatenate([np.zeros(m)] + [F for _, F in ends])
 
     def _linear_terms(self):
         """The quadratic terms ``(A x - b)^T W (A x - b)`` as (A, W, b)."""

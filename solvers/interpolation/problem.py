@@ -48,7 +48,7 @@ KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 SOFT_ENDS_S = 0.03
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
-GROUNDED_FORCE_RATE = 3.0
+GROUNDED_FORCE_RATE = 6.0
 
 
 @dataclass(frozen=True)
@@ -96,11 +96,13 @@ class Settings:
         smoothly), 0 for one that flies (jumps and runs: with the rate their
         joint error rose, table 1 with true key poses in session 5 CMU 2.92 ->
         3.15 cm at 15, and at 3 the CMU clip did not converge);
-        :meth:`for_flights` decides (``build_problem``).  Measured with the
-        session-6 code: the OpenSim walk's vertical GRF error 47.5 % body
-        weight at 0, 10.8 at 1, 8.1 at 2, 6.7 at 3; table 1's DeepMimic walk
-        4.72 / 5.04 / 5.25 / 5.39 cm (that recording loops with a one-frame
-        step of 1.07 body weights, which the rate smooths away).
+        :meth:`for_flights` decides (``build_problem``).  Measured in session
+        6 on the OpenSim walk's full trial (refitted key poses, which draw the
+        segments' forces together at the keyframes, ``refit.consensus_key_forces``):
+        vertical GRF error 56.8 % body weight at 0, 10.1 at 3, 7.6 at 6, 7.0 at
+        15; table 1's DeepMimic walk 4.72 / 5.39 / 5.58 / 5.87 cm (that recording
+        loops with a one-frame step of 1.07 body weights, which the rate smooths
+        away).
     contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far
@@ -415,6 +417,11 @@ class Segment:
         With ``soft_keys``: per keyframe (ends included) its frame offset, its
         pose and the prior's information matrix (inverse covariance, rad^-2 /
         m^-2; the root translation's 3x3 block from the camera ray).
+    end_forces : (ndarray (3,) or None, ndarray (3,) or None)
+        Total contact force (units of ``m g``) that the first and last frames'
+        force is drawn to by the force-rate term, as if it were the force of
+        the neighbouring segment's frame at that keyframe
+        (``ActorProblem.key_forces``); None leaves an end free.
     """
 
     index: int
@@ -433,6 +440,7 @@ class Segment:
     interior_keys: list = field(default_factory=list)
     soft_keys: bool = False
     key_prior: list = field(default_factory=list)
+    end_forces: tuple = (None, None)
 
     @property
     def n(self):
@@ -497,6 +505,10 @@ class ActorProblem:
     # refit's first pass (``refit.solve_refit``): the segments between keyframes as
     # with hard key poses, each with its key poses (ends included) as priors
     soft_segments: bool = False
+    # keyframe number -> total contact force there (3,), units of m g, that a segment
+    # ending at that keyframe is drawn to by the force-rate term as by a neighbouring frame
+    # (refit's held pass: the first pass's consensus; Segment.end_forces)
+    key_forces: dict = field(default_factory=dict)
 
     @property
     def dt(self):
@@ -566,7 +578,8 @@ class ActorProblem:
         return Segment(index, self.frames[ia:ib].copy(), self.key_q[ka].copy(), self.key_q[kb].copy(),
                        self.cam_R[ia:ib], self.cam_t[ia:ib], self.cam_f[ia:ib], self.cam_c[ia:ib],
                        self.uv[ia:ib], self.w[ia:ib], clip(self.ground), clip(self.fixed),
-                       clip(self.distance), interior, soft, prior)
+                       clip(self.distance), interior, soft, prior,
+                       (self.key_forces.get(a), self.key_forces.get(b)))
 
     def key_information(self, k):
         """Information matrix (37, 37) of the prior on key pose ``k`` (an index of ``key_frames``).

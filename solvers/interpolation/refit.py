@@ -41,7 +41,7 @@ from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .discrepancy import loosen_over_smoothed
 from .solve import _run, default_workers, solve_segments
 
-__all__ = ["solve_refit", "consensus_key_poses", "first_pass_settings"]
+__all__ = ["solve_refit", "consensus_key_poses", "consensus_key_forces", "first_pass_settings"]
 
 # step 1 only has to move the ends: 10 iterations at a 1e-3 relative objective change
 # instead of 40 at 1e-4 took the 100-frame CMU clip of benchmarks/interpolation.py from
@@ -50,6 +50,7 @@ __all__ = ["solve_refit", "consensus_key_poses", "first_pass_settings"]
 FIRST_PASS_MAX_ITER = 10
 FIRST_PASS_OBJECTIVE_TOL = 1e-3
 VOTING = ("converged", "not_converged")
+G = 9.81
 SOLE_TOLERANCE_M = 0.002
 
 
@@ -83,6 +84,41 @@ def consensus_key_poses(prob, solutions):
     moved = votes > 0
     key_q[moved] = sums[moved] / votes[moved, None]
     return key_q, votes
+
+
+def consensus_key_forces(prob, solutions):
+    """Mean total contact force at every interior keyframe over the solutions that end there.
+
+    Two segments meet at an interior keyframe and each ends with its own force there
+    (its own centre-of-mass acceleration; measured on the OpenSim walk's full trial:
+    0.94 against 1.88 body weights at frame 105, the plates 1.14): drawn to their mean
+    in the held pass, the ground force has no step at the keyframes.
+
+    Parameters
+    ----------
+    prob : ActorProblem
+    solutions : list of SegmentSolution
+
+    Returns
+    -------
+    dict
+        Keyframe number -> ndarray (3,), units of ``m g`` (``ActorProblem.key_forces``);
+        interior keyframes that a ``VOTING`` solution reaches.
+    """
+    mg = prob.mass_kg * G
+    sums, votes = {}, {}
+    interior = {int(f) for f in prob.key_frames[1:-1]}
+    for sol in solutions:
+        if sol.status not in VOTING:
+            continue
+        for i in (0, len(sol.frames) - 1):
+            f = int(sol.frames[i])
+            if f not in interior:
+                continue
+            F = sol.forces[i].sum(axis=0) + sum((v[i] for v in sol.fixed_forces.values()), np.zeros(3))
+            sums[f] = sums.get(f, 0.0) + F / mg
+            votes[f] = votes.get(f, 0) + 1
+    return {f: sums[f] / votes[f] for f in sums}
 
 
 def _motion(prob, solutions, key_q):
@@ -276,6 +312,8 @@ def solve_refit(prob, capture_actor, log, physics=True):
         log.warning(f"actor {prob.name!r}: the key poses refitted by their segments contradict a contact "
                     f"({e}); the key poses were held as estimated")
         return prob, solve_with_start(prob, log.sub(0.5, 1.0), physics, solve=solve_segments)
+    if held.settings.force_rate_weight:
+        held = replace(held, key_forces=consensus_key_forces(prob, first))
     q0 = _motion(prob, first, key_q)
     # positions only meet at the keyframes: holding the consensus velocity there too made
     # the procedural jump of tests/solvers/test_refit.py 4.9 -> 8.1 cm worse (the two

@@ -313,6 +313,20 @@ def _restrict(prob, a, b):
                    flights=flights, warnings=list(prob.warnings))
 
 
+def _forces_at(actor, frames):
+    """Total contact force (3,) of a result's actor at each of ``frames``, units of m g."""
+    mg = actor.mass_kg * G
+    out = {}
+    for f in frames:
+        F = np.zeros(3)
+        for cf in actor.contact_forces:
+            hit = np.flatnonzero(np.asarray(cf.frames) == int(f))
+            if len(hit):
+                F += np.asarray(cf.force, float)[hit[0]]
+        out[int(f)] = F / mg
+    return out
+
+
 def _key_result(previous, prev, name, key_frames, key_q):
     """A keyframe-stage-like result: the key poses, the previous lengths, soles, camera."""
     X = forward_kinematics(key_q, _lengths(prev))
@@ -426,6 +440,9 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
         raise ResolveInputError("frames", f"{lo}..{hi} touches no segment of actor {name!r}")
     a, b = prob.segment_frames(chosen[0])[0], prob.segment_frames(chosen[-1])[1]
     sub = _restrict(prob, a, b)
+    if sub.settings.force_rate_weight:
+        # the re-solved span's ends meet the neighbours' forces (Segment.end_forces)
+        sub = replace(sub, key_forces=_forces_at(prev, [f for f in (a, b) if keys[0] < f < keys[-1]]))
     for w in sub.warnings:
         log.warning(f"actor {name!r}: {w}")
     t_build = time.perf_counter() - t0 - t_keys
