@@ -126,7 +126,7 @@ def build_parser():
                         "soft: the key poses solved with the whole motion in one program (slowest)")
     r.add_argument("--force-rate", type=float, default=None, metavar="W",
                    help="weight of the penalty on how fast the total contact force changes (default: "
-                        "6 for an actor whose contacts leave no frame in the air, such as a walk, 0 for "
+                        "10 for an actor whose contacts leave no frame in the air, such as a walk, 0 for "
                         "one that jumps or runs; 0 turns it off; 15 smooths the spikes at heel strikes "
                         "and lifts further; never across a landing from flight or a take-off)")
     r.add_argument("--soft-ends", type=float, default=None, metavar="S",

@@ -48,7 +48,7 @@ KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 SOFT_ENDS_S = 0.03
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
-GROUNDED_FORCE_RATE = 6.0
+GROUNDED_FORCE_RATE = 10.0
 
 
 @dataclass(frozen=True)
@@ -100,9 +100,11 @@ class Settings:
         6 on the OpenSim walk's full trial (refitted key poses, which draw the
         segments' forces together at the keyframes, ``refit.consensus_key_forces``):
         vertical GRF error 56.8 % body weight at 0, 10.1 at 3, 7.6 at 6, 7.0 at
-        15; table 1's DeepMimic walk 4.72 / 5.39 / 5.58 / 5.87 cm (that recording
-        loops with a one-frame step of 1.07 body weights, which the rate smooths
-        away).
+        10 and 15; over noise seeds 0-3 at 60 fps 7.6-8.7 % at 6, 5.4-7.0 at 10;
+        at 30 fps (seeds 0-2) 7.5-9.9 at 6, 7.1-7.5 at 10.  Table 1's DeepMimic
+        walk 4.72 / 5.39 / 5.58 / 5.74 / 5.87 cm at 0 / 3 / 6 / 10 / 15 (that
+        recording loops with a one-frame step of 1.07 body weights, which the
+        rate smooths away).
     contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far

@@ -42,7 +42,7 @@ def _vertical_bw(actor):
 
 def test_a_walk_by_default_gets_a_smoother_ground_force_and_says_so():
     """The procedural walk (15 fps): measured, the largest frame-to-frame change of the
-    total vertical force 0.62 body weight with the rate off, 0.37 by default."""
+    total vertical force 0.62 body weight with the rate off, 0.33 by default."""
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
     _, capture, truth, kr = make_scene("walk", keyframes=3)
@@ -93,8 +93,8 @@ def test_a_segment_end_is_drawn_to_the_force_at_its_keyframe():
 
 def test_refit_joins_the_segments_forces_at_the_keyframes():
     """Refit's held pass draws each segment's end to the first pass's mean force there;
-    measured on this 2 px walk: steps of 0.14 and 0.59 body weight at the two interior
-    keyframes without, 0.02 and 0.06 with."""
+    measured on this 2 px walk: steps of 0.14 and 0.56 body weight at the two interior
+    keyframes without, 0.02 and 0.05 with."""
     from solvers.interpolation import problem as pr
     from solvers.interpolation import refit
     _, capture, truth, kr = make_scene("walk", keyframes=4, noise=2.0)
