@@ -423,23 +423,27 @@ class Oracle:
             return
         D = framemodel.friction_basis(self.s.mu)               # (3, N_BASIS)
         rows, cols, vals = [], [], []
+
+        def total_force(t, r0, sign):
+            """Rows r0..r0+2 += sign x the total contact force at frame t (units of m g)."""
+            for k in range(framemodel.N_APPLY):
+                if lay.beta_idx[t, k, 0] < 0:
+                    continue
+                for c in range(3):
+                    rows.extend([r0 + c] * framemodel.N_BASIS)
+                    cols.extend(lay.beta_idx[t, k].tolist())
+                    vals.extend((sign * D[c]).tolist())
+            for j in range(len(lay.fixed_points)):
+                if lay.ffix_idx[t, j, 0] < 0:
+                    continue
+                rows.extend(r0 + c for c in range(3))
+                cols.extend(lay.ffix_idx[t, j].tolist())
+                vals.extend([sign] * 3)
+
         for t in range(n):
             for sign, r0 in ((1.0, 3 * (t - 1)), (-1.0, 3 * t)):
-                if not 0 <= r0 // 3 < n - 1:
-                    continue
-                for k in range(framemodel.N_APPLY):
-                    if lay.beta_idx[t, k, 0] < 0:
-                        continue
-                    for c in range(3):
-                        rows += [r0 + c] * framemodel.N_BASIS
-                        cols += lay.beta_idx[t, k].tolist()
-                        vals += (sign * D[c]).tolist()
-                for j in range(len(lay.fixed_points)):
-                    if lay.ffix_idx[t, j, 0] < 0:
-                        continue
-                    rows += [r0 + c for c in range(3)]
-                    cols += lay.ffix_idx[t, j].tolist()
-                    vals += [sign] * 3
+                if 0 <= r0 // 3 < n - 1:
+                    total_force(t, r0, sign)
         # a segment's end drawn to the force its neighbour has at the shared keyframe
         # (Segment.end_forces): rows 3 (n - 1) .. after the frame pairs
         ends = [(t, np.asarray(F, float)) for t, F in ((0, self.seg.end_forces[0]),
@@ -447,20 +451,7 @@ class Oracle:
                 if F is not None]
         m = 3 * (n - 1)
         for e, (t, F) in enumerate(ends):
-            r0 = m + 3 * e
-            for k in range(framemodel.N_APPLY):
-                if lay.beta_idx[t, k, 0] < 0:
-                    continue
-                for c in range(3):
-                    rows += [r0 + c] * framemodel.N_BASIS
-                    cols += lay.beta_idx[t, k].tolist()
-                    vals += D[c].tolist()
-            for j in range(len(lay.fixed_points)):
-                if lay.ffix_idx[t, j, 0] < 0:
-                    continue
-                rows += [r0 + c for c in range(3)]
-                cols += lay.ffix_idx[t, j].tolist()
-                vals += [1.0] * 3
+            total_force(t, m + 3 * e, 1.0)
         m_all = m + 3 * len(ends)
         self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m_all, lay.nx))
         # a landing is an impulse and a take-off ends the push: no rate across a flight's ends
