@@ -49,6 +49,10 @@ SOFT_ENDS_S = 0.03
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
 GROUNDED_FORCE_RATE = 10.0
+# Settings.accel_weight's default for an actor that flies, and for one that never does
+# (whose centre of mass the force rate already smooths; same note)
+ACCEL_WEIGHT = 3000.0
+GROUNDED_ACCEL_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
@@ -73,8 +77,15 @@ class Settings:
         paper's "without the image term" comparison).
     torque_weight : float
         lambda_1, on the squared joint torques in units of ``m g`` x 1 m.
-    accel_weight : float
+    accel_weight : float or None
         lambda_2, on the squared accelerations in units of 1 rad (m) per frame^2.
+        None (the default): ``ACCEL_WEIGHT`` for an actor that flies,
+        ``GROUNDED_ACCEL_WEIGHT`` for one whose contacts leave no frame in the
+        air and whose force rate is on (:meth:`for_flights`): there the force
+        rate smooths the centre of mass, and the lighter weight lets the images
+        shape the limbs (measured in
+        session 6, rate 10: table 1's walk 5.74 -> 4.66 cm, the OpenSim walk's
+        full trial 7.0 -> 6.5 % body weight, with held key poses 14.7 -> 7.7 %).
     force_weight : float
         Small weight on the squared contact forces (units of ``m g``): makes
         the split among the friction basis vectors unique.
@@ -225,7 +236,7 @@ class Settings:
     noise_px: float = 2.0
     image_weight: float = 1.0
     torque_weight: float = 30.0
-    accel_weight: float = 3000.0
+    accel_weight: float = None
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     force_rate_weight: float = None
@@ -286,7 +297,7 @@ class Settings:
         return out
 
     def for_flights(self, flights):
-        """These settings with ``force_rate_weight`` decided for an actor's flights.
+        """These settings with the defaults that depend on an actor's flights decided.
 
         Parameters
         ----------
@@ -296,19 +307,28 @@ class Settings:
         Returns
         -------
         Settings
-            ``force_rate_weight`` a float: as given, else ``GROUNDED_FORCE_RATE``
-            when ``flights`` is empty and 0 when it is not.
+            ``force_rate_weight`` and ``accel_weight`` floats: as given, else
+            ``GROUNDED_FORCE_RATE`` and ``GROUNDED_ACCEL_WEIGHT`` when ``flights`` is
+            empty, 0 and ``ACCEL_WEIGHT`` when it is not (``ACCEL_WEIGHT`` too for an
+            actor that never flies but whose force rate is 0).
         """
-        if self.force_rate_weight is not None:
-            return replace(self, force_rate_weight=float(self.force_rate_weight))
-        return replace(self, force_rate_weight=0.0 if flights else GROUNDED_FORCE_RATE)
+        rate, accel = self.force_rate_weight, self.accel_weight
+        if rate is None:
+            rate = 0.0 if flights else GROUNDED_FORCE_RATE
+        if accel is None:
+            # lighter only where the force rate smooths the centre of mass instead
+            accel = GROUNDED_ACCEL_WEIGHT if not flights and rate > 0 else ACCEL_WEIGHT
+        return replace(self, force_rate_weight=float(rate), accel_weight=float(accel))
 
     def validate(self):
         """Raise ValueError naming the first bad setting."""
         checks = [("mu", self.mu > 0), ("robust_scale_px", self.robust_scale_px > 0),
                   ("noise_px", self.noise_px > 0), ("image_weight", self.image_weight >= 0),
                   ("torque_weight", self.torque_weight >= 0),
-                  ("accel_weight", self.accel_weight >= 0), ("force_weight", self.force_weight >= 0),
+                  ("accel_weight", self.accel_weight is None or (
+                      isinstance(self.accel_weight, (int, float))
+                      and 0 <= float(self.accel_weight) < float("inf"))),
+                  ("force_weight", self.force_weight >= 0),
                   ("force_rate_weight", self.force_rate_weight is None or (
                       isinstance(self.force_rate_weight, (int, float))
                       and 0 <= float(self.force_rate_weight) < float("inf"))),

@@ -45,7 +45,7 @@ def test_an_over_smoothed_segment_is_loosened(jump15):
     for f in loosened:
         assert seg_off[f]["reprojection_px_mean"] > limit
         assert seg_on[f]["reprojection_px_mean"] < 0.9 * seg_off[f]["reprojection_px_mean"]
-        assert seg_on[f]["accel_weight"] == pr.Settings().accel_weight / LOOSEN_DIVISOR
+        assert seg_on[f]["accel_weight"] == pr.ACCEL_WEIGHT / LOOSEN_DIVISOR     # a jump flies
         assert any(f"frames {f[0]}..{f[1]}" in t and "acceleration weight" in t for _, t in log.messages)
         tried = seg_on[f]["loosened"]
         assert tried["kept"] and tried["tried"]["status"] == "converged"

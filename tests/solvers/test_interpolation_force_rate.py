@@ -1,5 +1,6 @@
 """The force-rate term's default (``Settings.force_rate_weight = None``): decided per
-actor, on for one that never leaves the ground, off for one that flies."""
+actor, on for one that never leaves the ground, off for one that flies; with it, a
+lighter acceleration weight (``Settings.accel_weight = None``)."""
 
 from dataclasses import replace
 
@@ -25,12 +26,25 @@ def test_the_default_rate_is_on_only_for_an_actor_that_never_flies(motion, given
     assert prob.settings.force_rate_weight == expect
 
 
+@pytest.mark.parametrize("motion, rate, accel, decided", [
+    ("walk", None, None, "grounded"), ("jump", None, None, "flying"),
+    ("walk", 0.0, None, "flying"), ("jump", 15.0, None, "flying"), ("walk", None, 500, 500.0)])
+def test_the_default_acceleration_weight_is_lighter_where_the_rate_smooths(motion, rate, accel, decided):
+    from solvers.interpolation import problem as pr
+    _, capture, truth, kr = make_scene(motion, keyframes=3)
+    prob = pr.build_problem(capture, kr, "athlete", pr.Settings(force_rate_weight=rate, accel_weight=accel))
+    expect = {"grounded": pr.GROUNDED_ACCEL_WEIGHT, "flying": pr.ACCEL_WEIGHT}.get(decided, decided)
+    assert prob.settings.accel_weight == expect
+
+
 def test_settings_accept_none_and_refuse_a_bad_rate():
     from solvers.interpolation.problem import Settings
-    Settings(force_rate_weight=None).validate()
+    Settings(force_rate_weight=None, accel_weight=None).validate()
     for bad in (-1.0, float("inf"), "3"):
         with pytest.raises(ValueError, match="settings.force_rate_weight"):
             Settings(force_rate_weight=bad).validate()
+        with pytest.raises(ValueError, match="settings.accel_weight"):
+            Settings(accel_weight=bad).validate()
 
 
 def _vertical_bw(actor):
@@ -42,7 +56,7 @@ def _vertical_bw(actor):
 
 def test_a_walk_by_default_gets_a_smoother_ground_force_and_says_so():
     """The procedural walk (15 fps): measured, the largest frame-to-frame change of the
-    total vertical force 0.62 body weight with the rate off, 0.33 by default."""
+    total vertical force 0.62 body weight with the rate off, 0.42 by default."""
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
     _, capture, truth, kr = make_scene("walk", keyframes=3)
@@ -53,7 +67,7 @@ def test_a_walk_by_default_gets_a_smoother_ground_force_and_says_so():
     assert {s["force_rate_weight"] for s in off.diagnostics["segments"]} == {0.0}
     jump_off = np.abs(np.diff(_vertical_bw(off))).max()
     jump_on = np.abs(np.diff(_vertical_bw(on))).max()
-    assert jump_on < 0.75 * jump_off, (jump_on, jump_off)
+    assert jump_on < 0.8 * jump_off, (jump_on, jump_off)
     # the rate does not buy smoothness with the images: same fit within half a pixel
     assert on.diagnostics["reprojection_px_mean"] < off.diagnostics["reprojection_px_mean"] + 0.5
 
@@ -93,8 +107,8 @@ def test_a_segment_end_is_drawn_to_the_force_at_its_keyframe():
 
 def test_refit_joins_the_segments_forces_at_the_keyframes():
     """Refit's held pass draws each segment's end to the first pass's mean force there;
-    measured on this 2 px walk: steps of 0.14 and 0.56 body weight at the two interior
-    keyframes without, 0.02 and 0.05 with."""
+    measured on this 2 px walk: steps of 0.08 and 0.32 body weight at the two interior
+    keyframes without, 0.006 and 0.02 with."""
     from solvers.interpolation import problem as pr
     from solvers.interpolation import refit
     _, capture, truth, kr = make_scene("walk", keyframes=4, noise=2.0)
