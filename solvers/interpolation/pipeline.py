@@ -148,6 +148,9 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     for w in prob.warnings:
         log.warning(f"actor {name!r}: {w}")
     t_build = time.perf_counter() - t0
+    if settings.force_rate_weight is None and prob.settings.force_rate_weight > 0:
+        log.info(f"actor {name!r} never leaves the ground: its contact forces are kept from jumping "
+                 f"between frames, as a walker's do (force rate {prob.settings.force_rate_weight:g})")
     unknown = [ph for ph in prob.ground if ph.target is None]
     if unknown:
         log.info(f"actor {name!r}: {len(unknown)} ground contact phase(s) have no keyframe; their "

@@ -60,8 +60,12 @@ def test_a_walk_by_default_gets_a_smoother_ground_force_and_says_so():
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
     _, capture, truth, kr = make_scene("walk", keyframes=3)
-    off = interpolate(capture, kr, Log(), pr.Settings(force_rate_weight=0.0)).actors[0]
-    on = interpolate(capture, kr, Log(), pr.Settings()).actors[0]
+    log_off, log_on = Log(), Log()
+    off = interpolate(capture, kr, log_off, pr.Settings(force_rate_weight=0.0)).actors[0]
+    on = interpolate(capture, kr, log_on, pr.Settings()).actors[0]
+    # the log says so when it was decided, not when it was asked for
+    assert any("never leaves the ground" in t for _, t in log_on.messages)
+    assert not any("never leaves the ground" in t for _, t in log_off.messages)
     assert off.converged and on.converged
     assert {s["force_rate_weight"] for s in on.diagnostics["segments"]} == {pr.GROUNDED_FORCE_RATE}
     assert {s["force_rate_weight"] for s in off.diagnostics["segments"]} == {0.0}
