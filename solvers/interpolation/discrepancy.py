@@ -59,7 +59,7 @@ def loosen_over_smoothed(prob, solutions, log, physics=True):
     from .init import _reprojection_px
     from .resolve import WARM_IPOPT
     from .transcription import solve_segment
-    s = prob.settings.for_flights(prob.flights)
+    s = prob.settings
     factor = float(s.loosen_px_factor)
     if not factor or not s.image_weight > 0 or not s.accel_weight > 0 or len(solutions) != prob.n_segments:
         return solutions

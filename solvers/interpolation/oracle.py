@@ -137,7 +137,7 @@ class Oracle:
         self.uv = np.nan_to_num(seg.uv)                     # (n, 3, 18, 2)
         self.wobs = seg.w * (s.image_weight / s.noise_px ** 2)     # (n, 3, 18)
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
-        self.w_acc = s.for_flights(prob.flights).accel_weight * layout.dt ** 4
+        self.w_acc = s.accel_weight * layout.dt ** 4
         self.w_force = s.force_weight
         self.w_prior = s.prior_weight
         self.w_target = 1e-6
@@ -417,8 +417,7 @@ class Oracle:
         any frame rate."""
         lay, n = self.lay, self.n
         self.rate_A = None
-        # build_problem decides None per actor; a problem given other settings later decides here
-        w = self.s.for_flights(self.prob.flights).force_rate_weight
+        w = float(self.s.force_rate_weight)       # decided per actor by build_problem
         if not w or n < 2 or not lay.n_force:
             return
         D = framemodel.friction_basis(self.s.mu)               # (3, N_BASIS)

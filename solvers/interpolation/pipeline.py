@@ -355,7 +355,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
     s = prob.settings
     q = _stitch(prob, solutions, "q")
     u = _stitch(prob, solutions, "u")
-    rate = float(prob.settings.for_flights(prob.flights).force_rate_weight)
+    rate = float(prob.settings.force_rate_weight)
     root = _stitch(prob, solutions, "root")
     X = forward_kinematics(q, prob.lengths)
     mean_px, per_frame, per_point = _reprojection(prob, X)

@@ -500,6 +500,9 @@ class ActorProblem:
     flights : list of (int, int)
         Runs of frames with no contact.
     settings : Settings
+        Decided for this actor (``Settings.for_key_poses``, ``Settings.for_flights``):
+        ``key_poses`` is not ``auto``, ``force_rate_weight`` and ``accel_weight`` are
+        floats.
     warnings : list of str
     """
 
