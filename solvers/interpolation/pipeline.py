@@ -355,7 +355,6 @@ def _assemble(prob, solutions, report, key_actor, timings):
     s = prob.settings
     q = _stitch(prob, solutions, "q")
     u = _stitch(prob, solutions, "u")
-    rate = float(prob.settings.force_rate_weight)
     root = _stitch(prob, solutions, "root")
     X = forward_kinematics(q, prob.lengths)
     mean_px, per_frame, per_point = _reprojection(prob, X)
@@ -373,7 +372,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "root_violation": float(sol.stats["root_violation"]),
                           "contact_violation_m": float(sol.stats["contact_violation_m"]),
                           # decided per actor when not given (Settings.for_flights)
-                          "force_rate_weight": rate})
+                          "force_rate_weight": float(s.force_rate_weight)})
         if "accel_weight" in sol.stats:   # loosened (discrepancy.py): the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not

@@ -108,8 +108,9 @@ class Settings:
         joint error rose, table 1 with true key poses in session 5 CMU 2.92 ->
         3.15 cm at 15, and at 3 the CMU clip did not converge);
         :meth:`for_flights` decides (``build_problem``).  Measured in session
-        6 on the OpenSim walk's full trial (refitted key poses, which draw the
-        segments' forces together at the keyframes, ``refit.consensus_key_forces``):
+        6, with the acceleration weight still 3000, on the OpenSim walk's full
+        trial (refitted key poses, which draw the segments' forces together at
+        the keyframes, ``refit.consensus_key_forces``):
         vertical GRF error 56.8 % body weight at 0, 10.1 at 3, 7.6 at 6, 7.0 at
         10 and 15; over noise seeds 0-3 at 60 fps 7.6-8.7 % at 6, 5.4-7.0 at 10;
         at 30 fps (seeds 0-2) 7.5-9.9 at 6, 7.1-7.5 at 10.  Table 1's DeepMimic

@@ -36,7 +36,7 @@ from ..skeleton import forward_kinematics
 
 from .init import solve_with_start
 from .layout import Layout, initial_guess
-from .problem import ProblemError, with_key_poses
+from .problem import G, ProblemError, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .discrepancy import loosen_over_smoothed
 from .solve import _run, default_workers, solve_segments
@@ -50,7 +50,6 @@ __all__ = ["solve_refit", "consensus_key_poses", "consensus_key_forces", "first_
 FIRST_PASS_MAX_ITER = 10
 FIRST_PASS_OBJECTIVE_TOL = 1e-3
 VOTING = ("converged", "not_converged")
-G = 9.81
 SOLE_TOLERANCE_M = 0.002
 
 
