@@ -145,6 +145,7 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
         "contacts": contacts,
         "track_points": [p for p in names.POINTS if p in actor.track_points],
         "annotation_sigma_px": float(actor.annotation_sigma_px),
+        "pose_prior": actor.pose_prior,
     }
 
 
@@ -291,6 +292,7 @@ def _write_actor_properties(clip, actor):
     prop.height_m = actor.get("height_m") or 0.0
     sigma = actor.get("annotation_sigma_px")
     prop.annotation_sigma_px = 2.0 if sigma is None else float(sigma)
+    prop.pose_prior = actor.get("pose_prior") or "learnt"
     prop.keyframes.clear()
     hints = actor.get("bone_directions") or {}
     for frame in sorted(set(actor.get("keyframes") or []) | {int(f) for f in hints}):

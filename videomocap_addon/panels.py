@@ -128,6 +128,7 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         col.prop(actor, "mass_kg")
         col.prop(actor, "height_m")
         col.prop(actor, "annotation_sigma_px")
+        col.prop(actor, "pose_prior")
         col.prop(actor, "color")
 
 

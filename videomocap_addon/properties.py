@@ -89,6 +89,15 @@ class VIDEOMOCAP_PG_actor(bpy.types.PropertyGroup):
                     "deviation). Larger values trust the points less and the solver's pose prior "
                     "more; 0 trusts them exactly",
         default=2.0, min=0.0, soft_max=10.0, precision=1, subtype='PIXEL')
+    pose_prior: EnumProperty(
+        name="Poses",
+        description="Which poses the keyframe solve expects where the points leave the depth open",
+        items=(('learnt', "Everyday and Athletic",
+                "Walking, running, jumping, dance, sport: a pose prior learnt from recorded motion"),
+               ('minimal', "Unusual",
+                "Contortion, lying, acrobatics, unusual props: only the head, neck, spine and thigh "
+                "twist are kept near rest")),
+        default='learnt')
     keyframes: CollectionProperty(type=VIDEOMOCAP_PG_keyframe)
     active_keyframe_index: IntProperty(default=0)
     contacts: CollectionProperty(type=VIDEOMOCAP_PG_contact)

@@ -200,6 +200,11 @@ class Actor(ValueEquality):
         How precisely the keyframe points were placed (pixels, one standard
         deviation); None: the solvers assume 2 px (points clicked by hand).
         0 declares exact annotations (generated scenes).
+    pose_prior : str or None
+        Which poses the keyframe stage expects: ``"learnt"`` (everyday and
+        athletic motion, a prior learnt from recorded motion) or ``"minimal"``
+        (unusual poses: only the head, neck, spine and thigh twist are pulled
+        to rest); None: ``"learnt"``.
     """
 
     name: str
@@ -212,6 +217,7 @@ class Actor(ValueEquality):
     track_points: list = dc_field(default_factory=list)
     extra: dict = dc_field(default_factory=dict)
     annotation_sigma_px: float | None = None
+    pose_prior: str | None = None
 
     @property
     def frames(self):

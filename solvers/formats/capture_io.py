@@ -84,6 +84,8 @@ def _actor_to_dict(a):
     }
     if a.annotation_sigma_px is not None:
         known["annotation_sigma_px"] = float(a.annotation_sigma_px)
+    if a.pose_prior is not None:
+        known["pose_prior"] = str(a.pose_prior)
     return _merge(known, a.extra)
 
 

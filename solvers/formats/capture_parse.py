@@ -22,7 +22,9 @@ __all__ = ["parse_capture", "check_format"]
 _TOP = ("format", "video", "camera", "actors")
 _VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end")
 _ACTOR = ("name", "mass_kg", "height_m", "keyframes", "observations", "bone_directions",
-          "contacts", "track_points", "annotation_sigma_px")
+          "contacts", "track_points", "annotation_sigma_px",
+          "pose_prior")
+POSE_PRIORS = ("learnt", "minimal")
 _FORMATS = {"videomocap.capture/1": "capture", "videomocap.result/1": "result"}
 
 
@@ -204,8 +206,12 @@ def _parse_actor(value, path, video):
         if sigma < 0:
             raise DocumentError(field(path, "annotation_sigma_px"),
                                 f"expected a non-negative number of pixels, got {show(sigma)}")
+    prior = obj.get("pose_prior")
+    if prior is not None and prior not in POSE_PRIORS:
+        raise DocumentError(field(path, "pose_prior"),
+                            f"expected one of {', '.join(map(show, POSE_PRIORS))}, got {show(prior)}")
     return Actor(name, mass, height, keyframes, obs, dirs, contacts, track, extra_fields(obj, _ACTOR),
-                 annotation_sigma_px=sigma)
+                 annotation_sigma_px=sigma, pose_prior=prior)
 
 
 def parse_capture(doc, base_dir="."):

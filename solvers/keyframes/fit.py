@@ -26,7 +26,7 @@ from ..skeleton.ik import inverse_kinematics
 from .lm import BlockArrow, least_squares
 from .problem import BONE_GROUP, N_GROUPS
 
-__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "refine_focal", "initial_q", "pose_prior", "POSE_PRIOR_DEG"]
+__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "refine_focal", "initial_q"]
 
 N_POINTS = len(names.POINTS)
 N_BONES = len(names.BONES)
@@ -41,35 +41,6 @@ SIGMA_PROTRACT = 0.1
 # flexion trade off.  The inverse kinematics puts the trunk's lean in the
 # pelvis (back.flex = 0); the fit keeps that convention.
 SIGMA_BACK_FLEX = 0.01
-# Pose prior: dofs whose range in everyday and athletic motion is small (head
-# and neck against the thorax, the spine's twist and side bend, the thighs'
-# twist, the feet's toe-out) are pulled to the rest pose.  With 36 image rows
-# for 37 coordinates per keyframe the annotation noise otherwise goes into
-# them: a head nodding 30 degrees towards the camera fits 2 px of noise as
-# well as the true pose.  Standard deviation in degrees at 1 px of annotation
-# noise; the image term is in pixels, so at sigma px the prior's width is this
-# divided by sigma (:func:`pose_prior`), and exact annotations get none.
-# 12 degrees (6 at the default 2 px): tighter than the 16 first chosen, better
-# at 2 px and 8 keyframes on every recorded and procedural motion of the
-# benchmark and everywhere with an unknown camera (with a known camera the
-# DeepMimic jump loses at 6 keyframes and at 1 px); 8 (4 at 2 px) contradicts
-# the recordings (a -8 degree head nod, a 10 degree toe-out) and was worse on
-# the CMU jumps.  Poses far from rest on these dofs (30 degrees of neck twist)
-# come back worse (docs/design/keyframes.md, "Second pass on issue 3").
-POSE_PRIOR_DEG = {name: 12.0 for name in (
-    "head.nod", "neck.flex", "neck.bend", "neck.twist", "back.twist", "back.bend",
-    "femur.L.twist", "femur.R.twist", "metatarsal.L.toe_out", "metatarsal.R.toe_out")}
-
-
-def pose_prior(annotation_sigma_px):
-    """Widths (degrees) of the pose prior for annotations good to ``annotation_sigma_px``.
-
-    Returns ``{}`` (no prior) for exact annotations.
-    """
-    s = float(annotation_sigma_px)
-    if not s > 0:
-        return {}
-    return {name: deg / s for name, deg in POSE_PRIOR_DEG.items()}
 _PROT_L = DOF_NAMES.index("clavicle.L.protract")
 _PROT_R = DOF_NAMES.index("clavicle.R.protract")
 
@@ -145,10 +116,7 @@ def _objective(energy, q_anchor, pose_prior):
     w_dof = np.full(N_DOFS, 1.0 / SIGMA_Q ** 2)
     w_dof[DOF_NAMES.index("back.flex")] = 1.0 / SIGMA_BACK_FLEX ** 2
     w_anchor = np.tile(w_dof, K)
-    w_pose = np.zeros(N_DOFS)
-    for name, deg in (pose_prior or {}).items():
-        w_pose[DOF_NAMES.index(name)] = 1.0 / np.deg2rad(deg) ** 2
-    w_pose = np.tile(w_pose, K)
+    H_pose = pose_prior.hessian_block() if pose_prior is not None else None
 
     def fun(x, normal):
         q = x[:nq].reshape(K, N_DOFS)
@@ -156,9 +124,9 @@ def _objective(energy, q_anchor, pose_prior):
         L = np.exp(s[lsl])[BONE_GROUP]
         dq = (q - q_anchor).ravel()
         dp = (q[:, _PROT_L] - q[:, _PROT_R]) / SIGMA_PROTRACT
-        qf = q.ravel()
-        anchor = (0.5 * float(np.sum(w_anchor * dq * dq)) + 0.5 * float(dp @ dp)
-                  + 0.5 * float(np.sum(w_pose * qf * qf)))
+        anchor = 0.5 * float(np.sum(w_anchor * dq * dq)) + 0.5 * float(dp @ dp)
+        if pose_prior is not None:
+            anchor += pose_prior.cost(q)
         if not normal:
             return energy.cost(fk_points(q, L), s) + anchor
         X, JX = fk_with_jacobian(q, L)
@@ -168,7 +136,9 @@ def _objective(energy, q_anchor, pose_prior):
         for g in range(N_GROUPS):
             dXds[:, :, lsl.start + g] = JL[:, :, BONE_GROUP == g].sum(axis=-1)
         cost, g_, A = energy.normal_blocks(X, JX[:, :, :N_DOFS], dXds, s)
-        g_[:nq] += w_anchor * dq + w_pose * qf
+        g_[:nq] += w_anchor * dq
+        if pose_prior is not None:
+            g_[:nq] += pose_prior.gradient(q).ravel()
         iL = np.arange(K) * N_DOFS + _PROT_L
         iR = np.arange(K) * N_DOFS + _PROT_R
         wp = 1.0 / SIGMA_PROTRACT
@@ -177,14 +147,19 @@ def _objective(energy, q_anchor, pose_prior):
         if isinstance(A, BlockArrow):
             D = A.D
             ii = np.arange(N_DOFS)
-            D[:, ii, ii] += (w_anchor + w_pose).reshape(K, N_DOFS)
+            D[:, ii, ii] += w_anchor.reshape(K, N_DOFS)
+            if H_pose is not None:
+                D += H_pose
             D[:, _PROT_L, _PROT_L] += wp * wp
             D[:, _PROT_R, _PROT_R] += wp * wp
             D[:, _PROT_L, _PROT_R] -= wp * wp
             D[:, _PROT_R, _PROT_L] -= wp * wp
         else:
             idx = np.arange(nq)
-            A[idx, idx] += w_anchor + w_pose
+            A[idx, idx] += w_anchor
+            if H_pose is not None:
+                for k in range(K):
+                    A[k * N_DOFS:(k + 1) * N_DOFS, k * N_DOFS:(k + 1) * N_DOFS] += H_pose
             A[iL, iL] += wp * wp
             A[iR, iR] += wp * wp
             A[iL, iR] -= wp * wp
@@ -208,9 +183,8 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
         Bounds of the shared parameters.
     limits : bool
         Keep the joints within their limits (bounds); False leaves them free.
-    pose_prior : dict of str to float, optional
-        Standard deviation (degrees) of the pull of each named dof to the rest
-        pose (see :func:`pose_prior`); default none.
+    pose_prior : PosePrior, optional
+        The prior on the key poses (:func:`.pose_prior.pose_prior`); default none.
     backtrack : bool
         Halve a rejected step once before raising the damping
         (:func:`~.lm.least_squares`).
@@ -264,7 +238,7 @@ def refine_focal(energy, q, shared, pose_prior=None, inner_iter=40, max_rounds=1
     q : ndarray (K, N_DOFS)
     shared : ndarray
         Step 2's solution.
-    pose_prior : dict, optional
+    pose_prior : PosePrior, optional
     inner_iter : int
         Levenberg–Marquardt steps of each solve at a held focal length.
     max_rounds : int

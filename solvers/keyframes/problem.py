@@ -115,6 +115,8 @@ class KeyframeProblem:
     annotation_sigma_px : float
         Assumed precision of the annotated points (pixels; the actor's
         ``annotation_sigma_px``, default :data:`DEFAULT_ANNOTATION_SIGMA_PX`).
+    pose_prior : str
+        ``"learnt"`` or ``"minimal"`` (the actor's ``pose_prior``, default ``"learnt"``).
     """
 
     frames: np.ndarray
@@ -134,6 +136,7 @@ class KeyframeProblem:
     moving: bool = False
     warnings: list = field(default_factory=list)
     annotation_sigma_px: float = 2.0
+    pose_prior: str = "learnt"
 
     @property
     def K(self):
@@ -300,4 +303,5 @@ def build_problem(capture, actor_index=0):
         mass_kg=float(actor.mass_kg), ground=ground, stationary=stationary, distance=distance,
         moving=moving, warnings=warnings,
         annotation_sigma_px=(DEFAULT_ANNOTATION_SIGMA_PX if actor.annotation_sigma_px is None
-                             else float(actor.annotation_sigma_px)))
+                             else float(actor.annotation_sigma_px)),
+        pose_prior=actor.pose_prior or "learnt")

@@ -17,7 +17,8 @@ from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, N_DOFS
 from ..blas_threads import single_blas_thread
 from .camera import CameraModel, static_rotation
 from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, Energy, Weights, standing_height_groups
-from .fit import fit_skeleton, initial_q, pose_prior, refine_focal
+from .fit import fit_skeleton, initial_q, refine_focal
+from .pose_prior import pose_prior
 from .problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL
 from .signfree import normalized_rays, pair_depth_factors, solve_sign_free
 from .signs import build_points, choose_signs, search_depths
@@ -33,6 +34,12 @@ FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than th
 FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
 SCALE_WARN_REL = 0.05
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
+# An unknown focal length is fitted under the minimal pose prior, then held
+# while the learnt prior refines the poses this many steps: fitted together, the
+# learnt prior moved the focal length (the demo's 4.9 -> 38 %, CMU's 9 -> 20 %;
+# docs/design/keyframes.md, "A pose prior learnt from motion data").  20 steps
+# gained 0.26 cm more but cost 0.03 s, past the 0.3 s target.
+FOCAL_HELD_ITERATIONS = 10
 FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
@@ -317,14 +324,25 @@ def _solve(problem, weights, log, f_start=None):
     shared0 = np.concatenate([np.log(sf.group_lengths), cam_params, soles0, [sf.log_scale], dist0])
     energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f_prior)
     q0 = initial_q(Xw)
+    prior = pose_prior(problem.annotation_sigma_px, problem.pose_prior)
+    focal_first = (not problem.known_focal and prior is not None and problem.pose_prior != "minimal")
     q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
-                                  pose_prior=pose_prior(problem.annotation_sigma_px),
+                                  pose_prior=pose_prior(problem.annotation_sigma_px, "minimal")
+                                  if focal_first else prior,
                                   backtrack=FIT_BACKTRACK)
     iterations = res.iterations
+    if focal_first:
+        i = energy.layout.cam.start + cam.focal_slot
+        lo = np.full(energy.layout.n, -np.inf)
+        up = np.full(energy.layout.n, np.inf)
+        lo[i] = up[i] = s3[i]
+        q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=FOCAL_HELD_ITERATIONS, shared_lower=lo,
+                                      shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
+        iterations += res.iterations
     focal_rounds = None
     if search_focal:
         q, s3, X3, res, focal_rounds = refine_focal(
-            energy, q, s3, pose_prior=pose_prior(problem.annotation_sigma_px),
+            energy, q, s3, pose_prior=pose_prior(problem.annotation_sigma_px, problem.pose_prior),
             inner_iter=FOCAL_INNER_ITERATIONS, backtrack=FIT_BACKTRACK)
         iterations += res.iterations
     t0 = tick("refine", t0)

@@ -57,6 +57,7 @@ def _actor(rng, name, points, keyframes, mass, height):
                      {"kind": "fixed", "point": "wrist.R", "start": 5, "end": 9}],
         "track_points": [p for p in names.POINTS if p in points],
         "annotation_sigma_px": 1.5,
+        "pose_prior": "minimal" if name == "coach" else "learnt",
     }
 
 

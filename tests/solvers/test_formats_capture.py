@@ -120,6 +120,15 @@ def test_annotation_precision_is_optional_and_round_trips():
     assert capture_to_dict(parse_capture(d))["actors"][0]["annotation_sigma_px"] == 0.0
 
 
+def test_pose_prior_is_optional_and_round_trips():
+    d = example_capture_doc()
+    assert parse_capture(d).actors[0].pose_prior is None
+    assert "pose_prior" not in capture_to_dict(parse_capture(d))["actors"][0]
+    actor(d)["pose_prior"] = "minimal"
+    assert parse_capture(d).actors[0].pose_prior == "minimal"
+    assert capture_to_dict(parse_capture(d))["actors"][0]["pose_prior"] == "minimal"
+
+
 def test_unknown_fields_are_kept_for_forward_compatibility():
     d = example_capture_doc()
     d["made_by"] = "videomocap 1.2"
@@ -191,6 +200,8 @@ CASES = [
      "actors[0].annotation_sigma_px", "non-negative number of pixels"),
     ("sigma-text", lambda d: d["actors"][0].update(annotation_sigma_px="2px"),
      "actors[0].annotation_sigma_px", "finite number"),
+    ("pose-prior", lambda d: d["actors"][0].update(pose_prior="yoga"),
+     "actors[0].pose_prior", 'expected one of "learnt", "minimal", got "yoga"'),
     ("R-nan", lambda d: d["camera"]["extrinsics"]["static"].update(R=[[1, 0, 0], [0, NAN, -1], [0, 1, 0]]),
      'camera.extrinsics["static"].R[1]', "got [0, NaN, -1]"),
     ("t-inf", lambda d: d["camera"]["extrinsics"]["static"].update(t=[0, INF, 1]),

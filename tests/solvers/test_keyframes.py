@@ -112,10 +112,14 @@ def well_posed_scene(K=6, seed=0, distance=4.5, focal=1100.0, cam_height=1.0, si
     return motion, cam, list(range(1, F + 1, 2))
 
 
-def capture_of(motion, camera, keyframes, **options):
+def capture_of(motion, camera, keyframes, pose_prior="minimal", **options):
     # the scenes know how precise their annotations are: exact ones get no pose prior
     options.setdefault("declare_noise", True)
     doc, truth = scenes.make_capture(motion, camera, keyframes=keyframes, **options)
+    # random key poses are not the everyday motion the learnt prior expects
+    if pose_prior is not None:
+        for actor in doc["actors"]:
+            actor["pose_prior"] = pose_prior
     return doc, truth
 
 
