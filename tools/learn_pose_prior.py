@@ -10,7 +10,8 @@ The clips the benchmarks measure on (DeepMimic ``walk``, ``run``, ``jump``) are
 left out, so ``benchmarks/keyframes.py`` and ``benchmarks/interpolation.py``
 never score the prior on its own training data.  The other walking clips
 (``walker/*``: forward and turning walks, a different recording from the
-benchmark's walk: 5-6 degrees RMS from its nearest frame on the limbs) stay in.
+benchmark's walk: a median of 5.6-6.4 degrees RMS on the limbs from the
+benchmark walk's nearest frame) stay in.
 
 Only the coordinates the DeepMimic humanoid really moves are learnt: its
 spine, neck and limbs (:data:`LEARNT_DOFS`).  It has no clavicles and one

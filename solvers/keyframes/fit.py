@@ -26,7 +26,7 @@ from ..skeleton.ik import inverse_kinematics
 from .lm import BlockArrow, least_squares
 from .problem import BONE_GROUP, N_GROUPS
 
-__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "refine_focal", "initial_q"]
+__all__ = ["fk_with_jacobian", "fk_points", "fit_skeleton", "held_focal_bounds", "refine_focal", "initial_q"]
 
 N_POINTS = len(names.POINTS)
 N_BONES = len(names.BONES)
@@ -214,6 +214,15 @@ def fit_skeleton(energy, q0, shared0, max_iter=30, shared_lower=None, shared_upp
     return q, s, X, res
 
 
+def held_focal_bounds(energy, shared):
+    """Bounds (lower, upper) of the shared parameters that hold the focal length at ``shared``'s."""
+    i = energy.layout.cam.start + energy.cam.focal_slot
+    lo = np.full(energy.layout.n, -np.inf)
+    up = np.full(energy.layout.n, np.inf)
+    lo[i] = up[i] = shared[i]
+    return lo, up
+
+
 def refine_focal(energy, q, shared, pose_prior=None, inner_iter=40, max_rounds=12, tol=1e-6,
                  backtrack=False):
     """Newton's method on the profile of the energy in the log focal length.
@@ -259,13 +268,11 @@ def refine_focal(energy, q, shared, pose_prior=None, inner_iter=40, max_rounds=1
     K = energy.K
     nq = K * N_DOFS
     i = L.cam.start + cam.focal_slot
-    lo = np.full(L.n, -np.inf)
-    up = np.full(L.n, np.inf)
     iterations = 0
 
     def held(q0, s0):
         nonlocal iterations
-        lo[i] = up[i] = s0[i]
+        lo, up = held_focal_bounds(energy, s0)
         out = fit_skeleton(energy, q0, s0, max_iter=inner_iter, shared_lower=lo, shared_upper=up,
                            pose_prior=pose_prior, backtrack=backtrack, ftol=1e-10, atol=1e-16)
         iterations += out[3].iterations

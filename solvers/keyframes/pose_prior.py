@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..formats.capture_parse import POSE_PRIORS as KINDS
 from ..skeleton import DOF_NAMES, N_DOFS
 
 __all__ = ["PosePrior", "pose_prior", "learnt_gaussian", "REST_PRIOR_DEG", "MINIMAL_PRIOR_DEG",
@@ -45,12 +46,11 @@ REST_PRIOR_DEG = {"head.nod": 12.0, "neck.twist": 12.0}
 # The minimal prior: dofs whose range in everyday and athletic motion is small
 # (head and neck against the thorax, the spine's twist and side bend, the
 # thighs' twist, the feet's toe-out), pulled to rest.  8 degrees (4 at 2 px)
-# contradicted the recordings (a -8 degree head nod, a 10 degree toe-out);
-# 16 let the noise in.
+# contradicted the recordings (a -8 degree head nod, a 10 degree toe-out) and
+# was worse on the CMU jumps; 12 did better at 2 px than the 16 first chosen.
 MINIMAL_PRIOR_DEG = {name: 12.0 for name in (
     "head.nod", "neck.flex", "neck.bend", "neck.twist", "back.twist", "back.bend",
     "femur.L.twist", "femur.R.twist", "metatarsal.L.toe_out", "metatarsal.R.toe_out")}
-KINDS = ("learnt", "minimal")
 # Added to the learnt covariance's diagonal: the clips do not cover every pose
 # a person takes, and a coordinate they never move (numerically) must not be
 # pinned.

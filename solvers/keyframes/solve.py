@@ -17,7 +17,7 @@ from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, N_DOFS
 from ..blas_threads import single_blas_thread
 from .camera import CameraModel, static_rotation
 from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, Energy, Weights, standing_height_groups
-from .fit import fit_skeleton, initial_q, refine_focal
+from .fit import fit_skeleton, held_focal_bounds, initial_q, refine_focal
 from .pose_prior import pose_prior
 from .problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL
 from .signfree import normalized_rays, pair_depth_factors, solve_sign_free
@@ -325,24 +325,21 @@ def _solve(problem, weights, log, f_start=None):
     energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f_prior)
     q0 = initial_q(Xw)
     prior = pose_prior(problem.annotation_sigma_px, problem.pose_prior)
-    focal_first = (not problem.known_focal and prior is not None and problem.pose_prior != "minimal")
+    focal_first = not problem.known_focal and prior is not None and problem.pose_prior != "minimal"
     q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
                                   pose_prior=pose_prior(problem.annotation_sigma_px, "minimal")
                                   if focal_first else prior,
                                   backtrack=FIT_BACKTRACK)
     iterations = res.iterations
     if focal_first:
-        i = energy.layout.cam.start + cam.focal_slot
-        lo = np.full(energy.layout.n, -np.inf)
-        up = np.full(energy.layout.n, np.inf)
-        lo[i] = up[i] = s3[i]
+        lo, up = held_focal_bounds(energy, s3)
         q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=FOCAL_HELD_ITERATIONS, shared_lower=lo,
                                       shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
         iterations += res.iterations
     focal_rounds = None
     if search_focal:
         q, s3, X3, res, focal_rounds = refine_focal(
-            energy, q, s3, pose_prior=pose_prior(problem.annotation_sigma_px, problem.pose_prior),
+            energy, q, s3, pose_prior=prior,
             inner_iter=FOCAL_INNER_ITERATIONS, backtrack=FIT_BACKTRACK)
         iterations += res.iterations
     t0 = tick("refine", t0)
