@@ -166,36 +166,54 @@ def _hinted_start(rays, obs, Z, L17, hints, signs, pm):
     return build_points(rays, obs, Z, L17, hints, signs, pm, honour_hints=True)[0]
 
 
+def _first_signs(rays, obs, Z, L17, hints, scorer, previous, pm, noise, exact):
+    """The signs the depth search starts from: one sweep, or an earlier round's signs.
+
+    With noisy points, sweeping again over an earlier round's signs cost two of
+    the eight sign sweeps of an unknown camera and bought nothing: without it
+    ``benchmarks/keyframes.py --quick --seeds 10`` gave 4.02 / 4.96 cm (known /
+    unknown camera) against 4.05 / 5.02, and 36 settings of 6 seeds (1, 2, 4 px;
+    6 and 10 keyframes) 5.24 / 5.98 against 5.25 / 5.97 cm (docs/design/keyframes.md,
+    "Session 8").  Exact points keep the sweep: on the second round's root
+    depths it puts a nearly level foot of an exact-recovery scene on the right
+    side (3 mm off without it).
+    """
+    if previous is not None and not exact:
+        return previous
+    return choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=None,
+                        parallel_m=pm, noise=noise).signs
+
+
 def _initial_poses(problem, w, rays, Z, L17, soles0, f0, cam, previous=None):
     """Signs, root depths and world poses of the first guess (after step 1).
 
     One sweep of sign choice, the depth search, another sweep (a second
     sweep before the search changed nothing measurable); for an unknown
     camera the ground plane is then fitted and the search and sweep repeated
-    with it.  ``previous``: the signs of an earlier round.
+    with it.  ``previous``: the signs of an earlier round, which the depth
+    search then starts from (see :func:`_first_signs`).
     """
     obs, hints, K = problem.observed, problem.hints, problem.K
     pm = w.parallel_m
     noise = IMAGE_NOISE_PX / float(f0)
+    exact = not float(problem.annotation_sigma_px) > 0
     ground_info = None
     if problem.known_pose:
         R, t = problem.R, problem.t
         scorer = _ground_scorer(problem, R, t)
         if scorer is not None:
             scorer.set_soles(soles0)
-        choice = choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=previous,
-                              parallel_m=pm, noise=noise)
-        Z = search_depths(rays, obs, Z, L17, hints, choice.signs, scorer, noise, pm)
-        choice = choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=choice.signs,
+        signs = _first_signs(rays, obs, Z, L17, hints, scorer, previous, pm, noise, exact)
+        Z = search_depths(rays, obs, Z, L17, hints, signs, scorer, noise, pm)
+        choice = choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=signs,
                               parallel_m=pm, noise=noise)
         choice.points = _hinted_start(rays, obs, Z, L17, hints, choice.signs, pm)
         Xw = _to_world(choice.points, R, t)
         cam_params = [np.log(f0)] if cam.free_focal else []
     else:
-        choice = choose_signs(rays, obs, Z, L17, hints, None, sweeps=1, previous=previous,
-                              parallel_m=pm, noise=noise)
-        Z = search_depths(rays, obs, Z, L17, hints, choice.signs, None, noise, pm)
-        choice = choose_signs(rays, obs, Z, L17, hints, None, sweeps=1, previous=choice.signs,
+        signs = _first_signs(rays, obs, Z, L17, hints, None, previous, pm, noise, exact)
+        Z = search_depths(rays, obs, Z, L17, hints, signs, None, noise, pm)
+        choice = choose_signs(rays, obs, Z, L17, hints, None, sweeps=1, previous=signs,
                               parallel_m=pm, noise=noise)
         gf = fit_ground(problem, choice.points, soles0)
         for _ in range(2 if problem.ground else 0):
