@@ -180,7 +180,7 @@ def _first_signs(rays, obs, Z, L17, hints, scorer, previous, pm, noise, exact):
     """
     if previous is not None and not exact:
         return previous
-    return choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=None,
+    return choose_signs(rays, obs, Z, L17, hints, scorer, sweeps=1, previous=previous,
                         parallel_m=pm, noise=noise).signs
 
 
