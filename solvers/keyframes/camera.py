@@ -36,6 +36,12 @@ def _drz(a):
     return np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
 
 
+def _read_only(a):
+    v = np.asarray(a).view()
+    v.flags.writeable = False
+    return v
+
+
 def static_rotation(tilt, roll):
     """World-to-camera rotation of the unknown static camera (positive tilt looks down)."""
     return _rz(roll) @ _rx(tilt) @ R_LEVEL
@@ -80,6 +86,7 @@ class CameraModel:
         self.free_focal = focal is None
         self.free_pose = R is None
         self.n_params = int(self.free_focal) + 3 * int(self.free_pose)
+        self._last = (None, None)     # (theta bytes, evaluate's result)
 
     @property
     def focal_slot(self):
@@ -107,8 +114,20 @@ class CameraModel:
         dt : ndarray (n_params, 3)
         df : ndarray (n_params,)
             Derivative of f (static focal).
+
+        The arrays are read-only: the last result is reused while ``theta``
+        does not change (the solver evaluates the same cameras for a cost and
+        then for its normal equations).
         """
         theta = np.asarray(theta, float)
+        key = theta.tobytes()
+        if self._last[0] == key:
+            return self._last[1]
+        out = tuple(_read_only(a) for a in self._evaluate(theta))
+        self._last = (key, out)
+        return out
+
+    def _evaluate(self, theta):
         n = self.n_params
         dR = np.zeros((n, 3, 3))
         dt = np.zeros((n, 3))
