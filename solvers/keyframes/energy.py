@@ -54,6 +54,8 @@ SOLE_DEFAULT = np.array([DEFAULT_SOLE_HEIGHTS_M["ankle"], DEFAULT_SOLE_HEIGHTS_M
 _FOOT = [_P[p] for p in names.FOOT_CONTACT_POINTS]
 _FOOT_SOLE = np.array([0 if p.startswith("ankle") else 1 for p in names.FOOT_CONTACT_POINTS])
 _ENDS = np.array([(_P[a], _P[b]) for a, b in names.BONE_ENDS.values()])
+_LOG_DEFAULT_LENGTHS = np.log(DEFAULT_GROUP_LENGTHS)
+_HEIGHT_GROUPS = np.array(HEIGHT_GROUPS)
 
 
 def standing_height_groups(group_lengths, heel):
@@ -147,6 +149,24 @@ class Energy:
         self.rows_ground = slice(self.rows_hint.stop, self.rows_hint.stop + 4)
         self.rows_dist = slice(self.rows_ground.stop, self.rows_ground.stop + nd)
         self.M = self.rows_dist.stop
+        # Fixed for the problem, used at every evaluation: the hint codes'
+        # masks, the contacts' rows and weights, the projection rows' indices.
+        code = self.hint
+        self._far = code == HINT_CHILD_FARTHER
+        self._near = code == HINT_CHILD_NEARER
+        self._parallel = code == HINT_PARALLEL
+        self._hinted = code != HINT_NONE
+        self._jj = np.arange(N_POINTS)
+        self._rows_hint = self.rows_hint.start + np.arange(N_BONES)
+        self._rows_ground = self.rows_ground.start + np.arange(4)
+        self._ground_w = self.ground_on.astype(float)
+        self._ground_jx = self._ground_w / weights.ground
+        self._ground_js = -self._ground_w / weights.ground
+        self._sole_cols = self.layout.soles.start + _FOOT_SOLE
+        self._dist_w = self.dist_on.astype(float)
+        self._rows_dist = self.rows_dist.start + np.arange(nd)
+        self._dist_cols = self.layout.dist.start + np.arange(nd)
+        self._prior_jac = None
 
     # -- terms ---------------------------------------------------------------
     def frame_terms(self, X, shared, jac=True):
@@ -187,7 +207,7 @@ class Energy:
             A[..., 1, 2] = -fk * yz / z
             A *= ww[..., None, None]
             Jp = np.einsum("kjab,kbc->kjac", A, R)                          # (K, 18, 2, 3)
-            jj = np.arange(N_POINTS)
+            jj = self._jj
             JX[:, 2 * jj, jj, :] = Jp[:, :, 0, :]
             JX[:, 2 * jj + 1, jj, :] = Jp[:, :, 1, :]
             if ncam:
@@ -202,18 +222,15 @@ class Energy:
         pa, ch = _ENDS[:, 0], _ENDS[:, 1]
         d = X[:, ch] - X[:, pa]                                                # (K, 17, 3)
         dz = np.einsum("ka,kba->kb", R[:, 2], d)
-        code = self.hint
-        viol = np.where(code == HINT_CHILD_FARTHER, -dz,
-                        np.where(code == HINT_CHILD_NEARER, dz,
-                                 np.where(code == HINT_PARALLEL, np.abs(dz) - w.parallel_m, -1.0)))
-        active = (viol > 0) & (code != HINT_NONE)
+        far, near = self._far, self._near
+        viol = np.where(far, -dz, np.where(near, dz, np.where(self._parallel, np.abs(dz) - w.parallel_m, -1.0)))
+        active = (viol > 0) & self._hinted
         r[:, self.rows_hint] = np.where(active, viol, 0.0) / w.hint
         if jac:
-            s = np.where(code == HINT_CHILD_FARTHER, -1.0,
-                         np.where(code == HINT_CHILD_NEARER, 1.0, np.sign(dz)))
+            s = np.where(far, -1.0, np.where(near, 1.0, np.sign(dz)))
             s = np.where(active, s, 0.0) / w.hint                              # d r / d dz
             g = s[..., None] * R[:, 2][:, None, :]                              # (K, 17, 3)
-            rows = self.rows_hint.start + np.arange(N_BONES)
+            rows = self._rows_hint
             JX[:, rows, ch, :] += g
             JX[:, rows, pa, :] -= g
             if self.cam.free_pose:
@@ -221,27 +238,26 @@ class Energy:
                 JS[:, self.rows_hint, L.cam] = s[..., None] * ddz
 
         # E_c: ground contacts
-        on = self.ground_on.astype(float)
         sl = soles[_FOOT_SOLE]
-        r[:, self.rows_ground] = on * (X[:, _FOOT, 2] - sl) / w.ground
+        r[:, self.rows_ground] = self._ground_w * (X[:, _FOOT, 2] - sl) / w.ground
         if jac:
-            rows = self.rows_ground.start + np.arange(4)
-            JX[:, rows, _FOOT, 2] = on / w.ground
-            JS[:, rows, L.soles.start + _FOOT_SOLE] = -on / w.ground
+            rows = self._rows_ground
+            JX[:, rows, _FOOT, 2] = self._ground_jx
+            JS[:, rows, self._sole_cols] = self._ground_js
 
         # E_c: constant distances
         if self.dist_pts.size:
             a, b = self.dist_pts[:, 0], self.dist_pts[:, 1]
             dd = X[:, a] - X[:, b]                                              # (K, n, 3)
             dn = np.maximum(np.linalg.norm(dd, axis=-1), 1e-12)
-            on = self.dist_on.astype(float)
+            on = self._dist_w
             r[:, self.rows_dist] = on * (dn - shared[L.dist]) / w.distance
             if jac:
                 u = dd / dn[..., None] * (on / w.distance)[..., None]
-                rows = self.rows_dist.start + np.arange(len(a))
+                rows = self._rows_dist
                 JX[:, rows, a, :] += u
                 JX[:, rows, b, :] -= u
-                JS[:, rows, L.dist.start + np.arange(len(a))] = -on / w.distance
+                JS[:, rows, self._dist_cols] = -on / w.distance
         if jac:
             JX = JX.reshape(K, M, NX)
         return r, JX, JS
@@ -266,7 +282,7 @@ class Energy:
         loglen = shared[L.lengths]
         soles = shared[L.soles]
         sd = scale * SOLE_DEFAULT
-        r = [(loglen - logs - np.log(DEFAULT_GROUP_LENGTHS)) / w.length_prior,
+        r = [(loglen - logs - _LOG_DEFAULT_LENGTHS) / w.length_prior,
              (soles - sd) / w.sole,
              [(logs - self.log_scale0) / self.scale_sigma]]
         if self.p.height_m is not None:
@@ -282,28 +298,43 @@ class Energy:
         r = np.concatenate(r)
         if not jac:
             return r, None
-        J = np.zeros((len(r), L.n))
+        # the rows' constant entries are made once; the soles' and the
+        # height's depend on the scale and the lengths
+        if self._prior_jac is None:
+            self._prior_jac = self._prior_jacobian_template(len(r))
+        J = self._prior_jac.copy()
+        row = N_GROUPS
+        J[row, L.scale] = -sd[0] / w.sole
+        J[row + 1, L.scale] = -sd[1] / w.sole
+        if self.p.height_m is not None:
+            J[row + 3, L.lengths.start + _HEIGHT_GROUPS] = glen[HEIGHT_GROUPS] / w.height
+        return r, J
+
+    def _prior_jacobian_template(self, n_rows):
+        """:meth:`prior_terms`' Jacobian without its scale- and length-dependent entries."""
+        w, L = self.w, self.layout
+        J = np.zeros((n_rows, L.n))
         g = np.arange(N_GROUPS)
         J[g, L.lengths.start + g] = 1.0 / w.length_prior
         J[g, L.scale] = -1.0 / w.length_prior
         row = N_GROUPS
         for i in range(2):
             J[row + i, L.soles.start + i] = 1.0 / w.sole
-            J[row + i, L.scale] = -sd[i] / w.sole
         row += 2
         J[row, L.scale] = 1.0 / self.scale_sigma
         row += 1
         if self.p.height_m is not None:
-            J[row, L.lengths.start + np.array(HEIGHT_GROUPS)] = glen[HEIGHT_GROUPS] / w.height
             J[row, L.soles.start] += 1.0 / w.height
             row += 1
         if self.cam.free_focal:
             J[row, L.cam.start + self.cam.focal_slot] = 1.0 / w.focal_prior
             row += 1
         if self.cam.free_pose:
-            J[row, it] = 1.0 / st
-            J[row + 1, ir] = 1.0 / sr
-        return r, J
+            it, ir, _ = (L.cam.start + s for s in self.cam.pose_slots)
+            J[row, it] = 1.0 / np.deg2rad(w.tilt_prior_deg)
+            J[row + 1, ir] = 1.0 / np.deg2rad(w.roll_prior_deg)
+        J.flags.writeable = False
+        return J
 
     # -- Gauss–Newton system -------------------------------------------------
     def cost(self, X, shared):
