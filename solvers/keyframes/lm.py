@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from scipy.linalg.lapack import dpbtrf, dtbtrs
+from scipy.linalg.lapack import dpbtrf, dpotrf, dpotrs, dtbtrs
 
 __all__ = ["BlockArrow", "LMResult", "least_squares", "normal_equations"]
 
@@ -138,8 +138,10 @@ class BlockArrow:
             keep = (~fixed).astype(float)
             kq, ks = keep[order], keep[nq:]
             # ab[r, j] = T[j + r, j]: zero it where unknown j or j + r is held
-            pad = np.concatenate([kq, np.zeros(ab.shape[0] - 1)])
-            ab *= np.lib.stride_tricks.sliding_window_view(pad, nq)[:ab.shape[0]] * kq
+            nb = ab.shape[0]
+            pad = np.zeros(nq + nb - 1)
+            pad[:nq] = kq
+            ab *= np.lib.stride_tricks.as_strided(pad, (nb, nq), (pad.strides[0],) * 2) * kq
             ab[0] += 1.0 - kq
             Cf = Cf * (kq[:, None] * ks[None, :])
             S = S * np.outer(ks, ks) + np.diag(1.0 - ks)
@@ -151,8 +153,13 @@ class BlockArrow:
         if info != 0:
             raise LinAlgError(f"banded triangular solve failed (dtbtrs info {info})")
         WC, wr = W[:, :ns], W[:, ns]
-        xs = cho_solve(cho_factor(S - WC.T @ WC, check_finite=False), rhs[nq:] - WC.T @ wr,
-                       check_finite=False)
+        # LAPACK directly: what cho_factor / cho_solve call, without their checks
+        Ls, info = dpotrf(S - WC.T @ WC, lower=0, clean=0, overwrite_a=1)
+        if info != 0:
+            raise LinAlgError(f"Schur complement not positive definite (dpotrf info {info})")
+        xs, info = dpotrs(Ls, rhs[nq:] - WC.T @ wr, lower=0, overwrite_b=1)
+        if info != 0:
+            raise LinAlgError(f"Schur complement solve failed (dpotrs info {info})")
         xb, info = dtbtrs(Lb, (wr - WC @ xs)[:, None], uplo="L", trans="T")
         x = np.empty(self.n)
         x[order] = xb[:, 0]
