@@ -43,6 +43,8 @@ SIGMA_PROTRACT = 0.1
 SIGMA_BACK_FLEX = 0.01
 _PROT_L = DOF_NAMES.index("clavicle.L.protract")
 _PROT_R = DOF_NAMES.index("clavicle.R.protract")
+# (17, N_GROUPS): bone b -> its length group
+_GROUP_SUM = (BONE_GROUP[:, None] == np.arange(N_GROUPS)[None, :]).astype(float)
 
 
 @lru_cache(maxsize=None)
@@ -97,8 +99,19 @@ def fk_with_jacobian(q, lengths):
 def fk_points(q, lengths):
     """Points (K, 18, 3) of K poses (casadi model, no derivatives)."""
     K = q.shape[0]
-    P = _mapped(K)[1](q.T, np.repeat(np.asarray(lengths, float)[:, None], K, 1))
-    return P.full().T.reshape(K, N_POINTS, 3)
+    # into a numpy buffer, as fk_with_jacobian
+    buf, run = _mapped(K)[1].buffer()
+    q_in = np.ascontiguousarray(q, float)
+    L_in = np.ascontiguousarray(np.broadcast_to(np.asarray(lengths, float), (K, N_BONES)))
+    X = np.empty((K, N_POINTS, 3))
+    buf.set_arg(0, memoryview(q_in))
+    buf.set_arg(1, memoryview(L_in))
+    buf.set_res(0, memoryview(X.reshape(-1)))
+    run()
+    # laid out as the casadi matrix's transpose (DM.full().T) was: einsum's
+    # sums over the points follow the memory order, and a different one moves
+    # the keyframe results in their last bits (the sign choices amplify that)
+    return np.asfortranarray(X.reshape(K, -1)).reshape(K, N_POINTS, 3)
 
 
 def initial_q(X):
@@ -132,9 +145,8 @@ def _objective(energy, q_anchor, pose_prior):
         X, JX = fk_with_jacobian(q, L)
         dXds = np.zeros((K, 3 * N_POINTS, ns))
         # d/d log(group length) = sum over the group's bones of dX/dL_b * L_b
-        JL = JX[:, :, N_DOFS:] * L
-        for g in range(N_GROUPS):
-            dXds[:, :, lsl.start + g] = JL[:, :, BONE_GROUP == g].sum(axis=-1)
+        # (a product with the 0/1 group matrix: the same one or two terms summed)
+        dXds[:, :, lsl] = (JX[:, :, N_DOFS:] * L) @ _GROUP_SUM
         cost, g_, A = energy.normal_blocks(X, JX[:, :, :N_DOFS], dXds, s)
         g_[:nq] += w_anchor * dq
         if pose_prior is not None:
