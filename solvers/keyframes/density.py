@@ -47,14 +47,40 @@ def _phi_exact(a):
 # pbdv is a scalar special function (about 1 us a call): tabulate it once
 _A_GRID = np.linspace(-_A_FAR, _A_FAR, 6001)
 _PHI = CubicSpline(_A_GRID, _phi_exact(_A_GRID))
+_PHI_C = tuple(np.ascontiguousarray(c) for c in _PHI.c)      # (4, 6000): cubic .. constant
+_PHI_STEP = (_A_GRID[-1] - _A_GRID[0]) / (len(_A_GRID) - 1)
+
+
+def _phi_table(a):
+    """``_PHI(a)`` for ``a`` within the grid, bit for bit, a quarter of the time.
+
+    The grid is uniform, so the interval is found by a division (then moved
+    to the one ``_PHI``'s search finds, ``x[i] <= a < x[i + 1]``, where the
+    division rounds across a knot), and the cubic is evaluated as
+    ``scipy.interpolate.PPoly`` does (powers by repeated products, constant
+    term first).  NaN gives NaN.
+    """
+    n = len(_A_GRID) - 1
+    with np.errstate(invalid="ignore"):
+        i = ((a - _A_GRID[0]) * (1.0 / _PHI_STEP)).astype(np.intp)
+    i = np.clip(i, 0, n - 1)
+    i = i - (_A_GRID[i] > a)
+    i = i + ((_A_GRID[i + 1] <= a) & (i < n - 1))
+    s = a - _A_GRID[i]
+    c3, c2, c1, c0 = _PHI_C
+    s2 = s * s
+    return ((c0[i] + c1[i] * s) + c2[i] * s2) + c3[i] * (s2 * s)
 
 
 def _log_singular_blur(x, s):
     """log of the blur of ``(2 (1 - u))^(-1/2) [u < 1]`` by N(0, s^2), at x."""
     a = (1.0 - x) / s
-    inside = np.abs(a) <= _A_FAR
-    phi = _phi_exact(np.where(inside, 2 * _A_FAR, a))      # the asymptotic forms outside
-    phi = np.where(inside, _PHI(np.clip(a, -_A_FAR, _A_FAR)), phi)
+    # C order whatever the inputs' (as the spline's output): a row sum of the
+    # density (signs.depth_log_likelihood) adds in memory order
+    phi = np.asarray(_phi_table(np.ascontiguousarray(np.clip(a, -_A_FAR, _A_FAR))))
+    outside = ~(np.abs(a) <= _A_FAR)
+    if outside.any():
+        phi[outside] = _phi_exact(a[outside])      # the asymptotic forms outside
     return phi - np.log(2.0 * np.sqrt(s))
 
 

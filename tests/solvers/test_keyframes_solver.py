@@ -6,6 +6,7 @@ import pytest
 
 from solvers import names, scenes
 from solvers.formats import parse_capture
+from solvers.keyframes import density
 from solvers.keyframes.camera import CameraModel
 from solvers.keyframes.energy import Energy, Weights
 from solvers.keyframes.fit import _mapped, fk_points, fk_with_jacobian, fit_skeleton, initial_q
@@ -184,3 +185,34 @@ def test_forward_kinematics_jacobian_buffers_equal_casadi_results():
         P_, J_ = _mapped(K)[0](q.T, np.repeat(L[:, None], K, 1))
         assert np.array_equal(X, P_.full().T.reshape(K, 18, 3))
         assert np.array_equal(J, J_.full().reshape(54, K, N_DOFS + 17).transpose(1, 0, 2))
+
+
+def test_forward_kinematics_point_buffers_equal_casadi_results():
+    rng = np.random.default_rng(5)
+    for K in (1, 5):
+        q = rng.normal(0.0, 0.5, (K, N_DOFS))
+        L = default_bone_lengths(1.6)
+        X_ = _mapped(K)[1](q.T, np.repeat(L[:, None], K, 1)).full().T.reshape(K, 18, 3)
+        X = fk_points(q, L)
+        assert np.array_equal(X, X_)
+        assert X.strides == X_.strides          # einsum's sums follow the layout
+
+
+def test_density_table_equals_the_spline_bit_for_bit():
+    grid = density._A_GRID
+    rng = np.random.default_rng(6)
+    a = np.concatenate([rng.uniform(-30.0, 30.0, 20000), rng.normal(0.0, 3.0, 5000).clip(-30, 30), grid,
+                        np.nextafter(grid, 100.0).clip(-30, 30), np.nextafter(grid, -100.0).clip(-30, 30), [np.nan]])
+    assert np.array_equal(density._phi_table(a), density._PHI(a), equal_nan=True)
+    assert np.array_equal(density._phi_table(a.reshape(4, -1).T), density._PHI(a.reshape(4, -1).T), equal_nan=True)
+    assert float(density._phi_table(np.float64(0.3))) == float(density._PHI(0.3))
+
+
+def test_camera_evaluation_is_reused_only_for_the_same_parameters():
+    cm = CameraModel(3, None, None, None, np.array([640.0, 360.0]))
+    a = cm.evaluate(np.array([np.log(1000.0), 0.1, 0.02, 1.5]))
+    b = cm.evaluate(np.array([np.log(1000.0), 0.1, 0.02, 1.5]))
+    c = cm.evaluate(np.array([np.log(1000.0), 0.1, 0.03, 1.5]))
+    assert all(x is y for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0]) and not np.array_equal(a[3], c[3])
+    assert not any(x.flags.writeable for x in c)
