@@ -61,9 +61,8 @@ def _phi_table(a):
     term first).  NaN gives NaN.
     """
     n = len(_A_GRID) - 1
-    with np.errstate(invalid="ignore"):
-        i = ((a - _A_GRID[0]) * (1.0 / _PHI_STEP)).astype(np.intp)
-    i = np.clip(i, 0, n - 1)
+    # fmin/fmax send NaN into the grid (no cast of NaN; cheaper than errstate)
+    i = np.fmax(np.fmin((a - _A_GRID[0]) * (1.0 / _PHI_STEP), n - 1), 0).astype(np.intp)
     i = i - (_A_GRID[i] > a)
     i = i + ((_A_GRID[i + 1] <= a) & (i < n - 1))
     s = a - _A_GRID[i]

@@ -93,7 +93,7 @@ def _log_density_and_slopes(x, s, h=1e-5):
     hx = h * np.maximum(s, 1e-3)
     se, sm = s * np.exp(h), s * np.exp(-h)
     f = log_density(np.concatenate([x, x + hx, x - hx, x, x]), np.concatenate([s, s, s, se, sm]))
-    f0, fp, fm, fsp, fsm = np.split(f, 5)
+    f0, fp, fm, fsp, fsm = f.reshape(5, *x.shape)
     return f0, (fp - fm) / (2 * hx), (fsp - fsm) / (2 * h)
 
 
