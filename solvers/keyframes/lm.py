@@ -130,7 +130,8 @@ class BlockArrow:
         if self._band is None:
             self._order, self._band = _band(self.D, self.E)
         order = self._order
-        ab = self._band.copy()
+        # Fortran order throughout: LAPACK would copy C-ordered arrays first
+        ab = self._band.copy(order="F")
         ab[0] += damping[order]
         Cf, S = self.C.reshape(nq, ns)[order], self.S + np.diag(damping[nq:])
         rq = rhs[order]
@@ -145,11 +146,14 @@ class BlockArrow:
             ab[0] += 1.0 - kq
             Cf = Cf * (kq[:, None] * ks[None, :])
             S = S * np.outer(ks, ks) + np.diag(1.0 - ks)
-        Lb, info = dpbtrf(ab, lower=1)
+        Lb, info = dpbtrf(ab, lower=1, overwrite_ab=1)
         if info != 0:
             raise LinAlgError(f"keyframe blocks not positive definite (dpbtrf info {info})")
         # with T = L L^T: W = L^-1 [C, r_q], Schur S - W_C^T W_C, then L^-T back
-        W, info = dtbtrs(Lb, np.column_stack([Cf, rq]), uplo="L")
+        B = np.empty((nq, ns + 1), order="F")
+        B[:, :ns] = Cf
+        B[:, ns] = rq
+        W, info = dtbtrs(Lb, B, uplo="L", overwrite_b=1)
         if info != 0:
             raise LinAlgError(f"banded triangular solve failed (dtbtrs info {info})")
         WC, wr = W[:, :ns], W[:, ns]
