@@ -150,6 +150,7 @@ class Oracle:
         self.image_curvature = False
         self._Hfk = None
         self._T = self._T0 = None
+        self._H = self._H_img = None
         self.root_curvature = root_curvature
         self._contact_rows()
         self._quadratic()
@@ -551,6 +552,8 @@ class Oracle:
         pair = pair & (xa >= 0) & (xb >= 0) & (xa <= xb)
         ht, ha, hb = np.nonzero(pair)
         self.h_t, self.h_a, self.h_b = ht, ha, hb
+        # the same entries as flat indices into the C-ordered (n, W, W): one take, no 3-index gather
+        self.h_flat = (ht * W + ha) * W + hb
         hr = lay.win_x[ht, ha]
         hc = lay.win_x[ht, hb]
         Hc = self.H_const
@@ -812,15 +815,19 @@ class Oracle:
         W = lay.win_x.shape[1]
         Wc = lay.W_ctrl
         exact_torque = self.root_curvature in ("both", "torque")
+        # H (n, W, W) and the image term's (n, Wc, Wc) are written into buffers kept across
+        # the calls: fresh, their 4-5 MB cost page faults at every iteration
+        H, H_img = self._hess_buffers()
         if self.w_torque and not exact_torque:
             Ju = self._z_to_window(c["J_u"])
             Ju *= np.sqrt(2.0 * self.w_torque * lam_f)
-            H = np.matmul(Ju.transpose(0, 2, 1), Ju)
+            np.matmul(Ju.transpose(0, 2, 1), Ju, out=H)
         else:
-            H = np.zeros((n, W, W))
+            H.fill(0.0)
         Jp = self._q_to_window(c["J_proj"])
         wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
-        H[:, :Wc, :Wc] += np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp)
+        np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp, out=H_img)
+        H[:, :Wc, :Wc] += H_img
         # second derivatives of the points (37 x 37 per frame) weighted by the image residuals
         # (positive part) and, optionally, the contact multipliers
         Hq = None
@@ -839,11 +846,20 @@ class Oracle:
             lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T
             Hz = np.asarray(Hr.map(n)(c["Z"], *self.consts, self.cam, lr, lam_f * self.w_torque))
             H += self._zz_to_window(Hz.reshape(lay.nz, n, lay.nz).transpose(1, 0, 2))
-        data = np.bincount(self.h_pos, weights=H[self.h_t, self.h_a, self.h_b], minlength=self.H_sp.nnz)
+        data = np.bincount(self.h_pos, weights=H.reshape(-1).take(self.h_flat), minlength=self.H_sp.nnz)
         data[self.hc_pos] += lam_f * self.hc_val
         self.n_eval["hessian"] += 1
         self.t_eval["hessian"] += time.perf_counter() - t0
         return data
+
+    def _hess_buffers(self):
+        """The per-frame window Hessians (n, W, W) and the image term's (n, Wc, Wc), reused."""
+        if self._H is None:
+            lay = self.lay
+            W = lay.win_x.shape[1]
+            self._H = np.empty((self.n, W, W))
+            self._H_img = np.empty((self.n, lay.W_ctrl, lay.W_ctrl))
+        return self._H, self._H_img
 
     def _point_hessian(self, c, lamP):
         """``sum_j lamP_j . d^2 P_j / dq^2`` per frame (n, 37, 37); ``lamP`` (n, 54)."""
