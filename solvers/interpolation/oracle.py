@@ -319,6 +319,13 @@ class Oracle:
             L[dist] = D_[self.cr_i[dist]]
         return T, T2, L
 
+    def _contact_rows_at(self, x, c):
+        """``_contact_values_and_weights`` at the cached evaluation ``c`` of ``x``, kept in it
+        (``g`` and ``jacobian`` both want them; ``evaluate`` drops them with the points)."""
+        if "contact" not in c:
+            c["contact"] = self._contact_values_and_weights(x, c["P"])
+        return c["contact"]
+
     def _contact_values_and_weights(self, x, P):
         """Values (R,) and the weights (R, 3) on the row's point (and (R, 3) on a second point)."""
         T, T2, L = self._target_rows(x)
@@ -619,6 +626,7 @@ class Oracle:
         self.t_eval[name] += time.perf_counter() - t0
         n, nz = self.n, self.lay.nz
         c["Z"], c["Q"] = Z, Q
+        c.pop("contact", None)
         c["proj"] = M.out[0].reshape(n, 18, 2)
         c["u"] = M.out[1].reshape(n, 31)
         c["root"] = M.out[2].reshape(n, 6)
@@ -720,8 +728,7 @@ class Oracle:
         out = np.empty(self.ng)
         out[:6 * self.n] = c["root"].ravel()
         if self.n_contact:
-            out[6 * self.n:6 * self.n + self.n_contact] = \
-                CONTACT_SCALE * self._contact_values_and_weights(x, c["P"])[0]
+            out[6 * self.n:6 * self.n + self.n_contact] = CONTACT_SCALE * self._contact_rows_at(x, c)[0]
         if self.n_key:
             q = c["Q"][0]
             k0 = 6 * self.n + self.n_contact
@@ -730,6 +737,12 @@ class Oracle:
         return out
 
     def grad_f(self, x):
+        """The objective and its gradient (nx,)."""
+        grad = self.gradient(x)
+        return self.f(x), grad
+
+    def gradient(self, x):
+        """The objective's gradient (nx,) alone (IPOPT never asks ``grad_f``'s value)."""
         c = self.evaluate(x, True)
         lay, n = self.lay, self.n
         gz = np.zeros((n, 1, lay.nz))
@@ -760,15 +773,22 @@ class Oracle:
         grad[fs] += 2 * self.w_force * x[fs]
         ts = slice(lay.n_ctrl + lay.n_force, lay.nx)
         grad[ts] += 2 * self.w_target * (x[ts] - self.x_target0)
-        return self.f(x), grad
+        return grad
 
     def jac_g(self, x):
+        """The constraints and their Jacobian's non-zeros (``J_sp`` pattern)."""
+        data = self.jacobian(x)
+        return self.g(x), data
+
+    def jacobian(self, x):
+        """The constraints' Jacobian non-zeros (``J_sp`` pattern) alone (IPOPT never asks
+        ``jac_g``'s value)."""
         c = self.evaluate(x, True)
         data = np.zeros(self.J_sp.nnz)
         Jw = self._z_to_window(c["J_root"])                       # (n, 6, W)
         data[self.jr_pos] = Jw[self.jr_t, self.jr_r, self.jr_a]
         if self.n_contact:
-            val, w1, w2 = self._contact_values_and_weights(x, c["P"])
+            val, w1, w2 = self._contact_rows_at(x, c)
             JPw = self._q_to_window(c["J_P"]).reshape(self.n, 18, 3, self.lay.W_ctrl)
             k, a = self.jc_k, self.jc_a
             t = self.cr_t[k]
@@ -782,7 +802,7 @@ class Oracle:
                 data[self.jt_pos] = CONTACT_SCALE * self._target_derivatives(x, c["P"])
         if self.n_key:
             data[self.jk_pos] = self.key_vals
-        return self.g(x), data
+        return data
 
     def _target_derivatives(self, x, P):
         T, T2, L = self._target_rows(x)
@@ -909,7 +929,7 @@ class Oracle:
 
     def _contact_lambda(self, x, c, lam):
         """Contact multipliers as weights on the 54 point coordinates of each frame."""
-        _, w1, w2 = self._contact_values_and_weights(x, c["P"])
+        _, w1, w2 = self._contact_rows_at(x, c)
         out = np.zeros((self.n, 18, 3))
         np.add.at(out, (self.cr_t, self.cr_j), lam[:, None] * w1)
         dist = self.cr_kind == _DIST

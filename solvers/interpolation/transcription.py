@@ -129,9 +129,10 @@ def _callback_class():
             return True
 
         def eval_buffer(self, arg, res):
-            # empty inputs (the parameter vector) and unrequested outputs come as None
+            # empty inputs (the parameter vector) and unrequested outputs come as None; ``fn``
+            # is told which outputs are wanted and may return None for the others
             ins = [np.frombuffer(a, dtype=np.float64) if a is not None else None for a in arg]
-            outs = self.fn(*ins)
+            outs = self.fn(*ins, wanted=[r is not None for r in res])
             for r, o in zip(res, outs):
                 if r is not None:
                     np.frombuffer(r, dtype=np.float64)[:] = o
@@ -298,21 +299,24 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     j_scale = scale[Jc]
     h_scale = scale[orc.H_sp.indices] * scale[Hc]
 
-    def f_cb(y, p):
+    def f_cb(y, p, wanted):
         return [orc.f(y * scale)]
 
-    def g_cb(y, p):
+    def g_cb(y, p, wanted):
         return [orc.g(y * scale)]
 
-    def gf_cb(y, p):
-        fv, gr = orc.grad_f(y * scale)
-        return [fv, gr * scale]
+    # IPOPT asks grad_f and jac_g for the derivatives only (the values come from f and g)
+    def gf_cb(y, p, wanted):
+        x = y * scale
+        gr = orc.gradient(x) * scale if wanted[1] else None
+        return [orc.f(x) if wanted[0] else None, gr]
 
-    def jg_cb(y, p):
-        gv, data = orc.jac_g(y * scale)
-        return [gv, data * j_scale]
+    def jg_cb(y, p, wanted):
+        x = y * scale
+        data = orc.jacobian(x) * j_scale if wanted[1] else None
+        return [orc.g(x) if wanted[0] else None, data]
 
-    def h_cb(y, p, lf, lg):
+    def h_cb(y, p, lf, lg, wanted):
         return [orc.hess(y * scale, float(lf[0]), lg) * h_scale]
 
     cbs = [CB("f", f_cb, [spx, sp0], [sp1]), CB("g", g_cb, [spx, sp0], [spg]),
@@ -322,7 +326,7 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     stopped = [False]
     switch = _CurvatureSwitch(orc, lbg, ubg, s.constraint_tol) if curvature == "auto" else None
 
-    def iter_cb(y, f, g, *rest):
+    def iter_cb(y, f, g, *rest, wanted=None):
         it_count[0] += 1
         if switch is not None:
             switch(float(f[0]), g)
