@@ -561,6 +561,10 @@ class Oracle:
         self.h_t, self.h_a, self.h_b = ht, ha, hb
         # the same entries as flat indices into the C-ordered (n, W, W): one take, no 3-index gather
         self.h_flat = (ht * W + ha) * W + hb
+        # the entries between two controls, and their flat indices into (n, Wc, Wc)
+        Wc = lay.W_ctrl
+        self.h_ctrl = np.flatnonzero((ha < Wc) & (hb < Wc))
+        self.h_flat_ctrl = (ht[self.h_ctrl] * Wc + ha[self.h_ctrl]) * Wc + hb[self.h_ctrl]
         hr = lay.win_x[ht, ha]
         hc = lay.win_x[ht, hb]
         Hc = self.H_const
@@ -847,7 +851,6 @@ class Oracle:
         Jp = self._q_to_window(c["J_proj"])
         wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
         np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp, out=H_img)
-        H[:, :Wc, :Wc] += H_img
         # second derivatives of the points (37 x 37 per frame) weighted by the image residuals
         # (positive part) and, optionally, the contact multipliers
         Hq = None
@@ -860,13 +863,25 @@ class Oracle:
                 Hq = Hc if Hq is None else Hq + Hc
         if Hq is not None:
             T0 = self._window_maps()[1]
-            H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
-        if self.root_curvature != "none":
+            Hq = np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
+        if self.root_curvature == "none":
+            # the terms are summed at the pattern's entries only (a quarter of the windows'),
+            # in the same order as over the whole windows: torque + image (+ curvature)
+            vals = H.reshape(-1).take(self.h_flat)
+            ctrl = self.h_ctrl
+            vals[ctrl] += H_img.reshape(-1).take(self.h_flat_ctrl)
+            if Hq is not None:
+                vals[ctrl] += Hq.reshape(-1).take(self.h_flat_ctrl)
+        else:
+            H[:, :Wc, :Wc] += H_img
+            if Hq is not None:
+                H[:, :Wc, :Wc] += Hq
             Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
             lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T
             Hz = np.asarray(Hr.map(n)(c["Z"], *self.consts, self.cam, lr, lam_f * self.w_torque))
             H += self._zz_to_window(Hz.reshape(lay.nz, n, lay.nz).transpose(1, 0, 2))
-        data = np.bincount(self.h_pos, weights=H.reshape(-1).take(self.h_flat), minlength=self.H_sp.nnz)
+            vals = H.reshape(-1).take(self.h_flat)
+        data = np.bincount(self.h_pos, weights=vals, minlength=self.H_sp.nnz)
         data[self.hc_pos] += lam_f * self.hc_val
         self.n_eval["hessian"] += 1
         self.t_eval["hessian"] += time.perf_counter() - t0

@@ -140,3 +140,69 @@ def test_window_maps_equal_the_spline_basis():
         want[t, :, lay.W_ctrl:] = Jz[t][:, lay.f_zloc]
     assert np.allclose(orc._z_to_window(Jz), want, rtol=0, atol=1e-12)
     assert np.allclose(orc._q_to_window(Jz[:, :, :37]), want_q, rtol=0, atol=1e-12)
+
+
+def _oracle_at_start(segment=1):
+    from solvers.interpolation.layout import Layout, initial_guess
+    from solvers.interpolation.oracle import Oracle
+    from solvers.interpolation.transcription import initial_forces
+    from test_interpolation import make_scene  # tests/solvers is on sys.path
+    _, capture, _, kr = make_scene(keyframes=5)
+    prob = pr.build_problem(capture, kr, "athlete")
+    seg = prob.segment(segment)
+    lay = Layout(seg, prob.dt, prob.settings)
+    orc = Oracle(prob, seg, lay)
+    x = initial_guess(prob, seg, lay)
+    initial_forces(orc, x)
+    return orc, x + np.random.default_rng(0).normal(size=x.size) * 1e-3
+
+
+def _whole_window_hessian(orc, x, lam_f, lam_g):
+    """The Gauss-Newton Hessian summed over whole windows, as before the pattern-only sums."""
+    from solvers.interpolation.oracle import CONTACT_SCALE
+    c = orc.evaluate(x, True)
+    n, Wc = orc.n, orc.lay.W_ctrl
+    Ju = orc._z_to_window(c["J_u"])
+    Ju *= np.sqrt(2.0 * orc.w_torque * lam_f)
+    H = np.matmul(Ju.transpose(0, 2, 1), Ju)
+    Jp = orc._q_to_window(c["J_proj"])
+    wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
+    H[:, :Wc, :Wc] += np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp)
+    Hq = None
+    if orc.image_curvature:
+        Hq = orc._image_curvature(c, lam_f)
+    if orc.contact_curvature:
+        lamP = orc._contact_lambda(x, c, CONTACT_SCALE * lam_g[6 * n:6 * n + orc.n_contact])
+        Hc = orc._point_hessian(c, lamP)
+        Hq = Hc if Hq is None else Hq + Hc
+    if Hq is not None:
+        T0 = orc._window_maps()[1]
+        H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
+    data = np.bincount(orc.h_pos, weights=H[orc.h_t, orc.h_a, orc.h_b], minlength=orc.H_sp.nnz)
+    data[orc.hc_pos] += lam_f * orc.hc_val
+    return data
+
+
+@pytest.mark.parametrize("curvature", ["none", "image", "image+contact"])
+def test_hessian_pattern_sums_equal_the_whole_window_sums(curvature):
+    """Summed at the pattern's entries only, in reused buffers, the Hessian is the
+    whole-window sum bit for bit (twice: the buffers hold the previous call's)."""
+    orc, x = _oracle_at_start()
+    orc.image_curvature = curvature != "none"
+    orc.contact_curvature = curvature == "image+contact"
+    lam_g = np.random.default_rng(2).normal(size=orc.ng)
+    for lam_f in (1.0, 0.7):
+        got = orc.hess(x, lam_f, lam_g)
+        assert np.array_equal(got, _whole_window_hessian(orc, x, lam_f, lam_g))
+
+
+def test_derivatives_alone_equal_grad_f_and_jac_g():
+    """IPOPT's callbacks ask the derivatives alone; they are grad_f's and jac_g's."""
+    orc, x = _oracle_at_start()
+    f, grad = orc.grad_f(x)
+    g, jd = orc.jac_g(x)
+    assert np.array_equal(orc.gradient(x), grad) and np.array_equal(orc.jacobian(x), jd)
+    assert f == orc.f(x) and np.array_equal(g, orc.g(x))
+    # the contact rows kept with the evaluation are those of the points evaluated last
+    orc.cache_key = None
+    assert np.array_equal(orc.g(x), g)
