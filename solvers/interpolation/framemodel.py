@@ -279,6 +279,14 @@ def mapped(fn, n, reduce_in=(), threads=True):
     2.0 against 0.95 ms.
     """
     k = min(map_threads(), n) if threads else 1
+    return _mapped(fn, n, tuple(reduce_in), k)
+
+
+@lru_cache(maxsize=256)
+def _mapped(fn, n, reduce_in, k):
+    # kept per (Function, frames, threads): a thread map costs 2 ms to build, and the
+    # segments of a clip (its refitted second pass, a re-solve) come back with the same
+    # lengths; each Buffered caller takes its own memory of the shared Function
     if k > 1:
         return fn.map(f"{fn.name()}_map", "thread", n, list(reduce_in), [], {"max_num_threads": k})
     return fn.map(f"{fn.name()}_map", "serial", n, list(reduce_in), [])
