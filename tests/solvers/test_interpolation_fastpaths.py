@@ -206,3 +206,48 @@ def test_derivatives_alone_equal_grad_f_and_jac_g():
     # the contact rows kept with the evaluation are those of the points evaluated last
     orc.cache_key = None
     assert np.array_equal(orc.g(x), g)
+
+
+def test_sparsity_patterns_equal_the_coo_construction():
+    """One sort of the entries' keys gives the pattern and positions a COO-to-CSC
+    conversion and a search give (the old construction)."""
+    import scipy.sparse as sp
+    from solvers.interpolation.oracle import Oracle
+    rng = np.random.default_rng(5)
+    shape = (40, 30)
+    parts = [(rng.integers(0, shape[0], m), rng.integers(0, shape[1], m)) for m in (300, 0, 17)]
+    S, pos = Oracle._pattern(shape, parts)
+    rows = np.concatenate([r for r, _ in parts])
+    cols = np.concatenate([c for _, c in parts])
+    want = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=shape)
+    want.sum_duplicates()
+    want.sort_indices()
+    assert S.shape == shape and S.has_sorted_indices
+    assert np.array_equal(S.indptr, want.indptr) and np.array_equal(S.indices, want.indices)
+    col_of = np.repeat(np.arange(shape[1]), np.diff(want.indptr))
+    skey = col_of * shape[0] + want.indices
+    for (r, c), p in zip(parts, pos):
+        assert np.array_equal(p, np.searchsorted(skey, c * shape[0] + r))
+    # and on a segment's program: every entry lands where its row and column are
+    orc, _ = _oracle_at_start()
+    for M in (orc.J_sp, orc.H_sp):
+        col_of = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
+        assert np.all(np.diff(col_of * M.shape[0] + M.indices) > 0)       # sorted, no duplicates
+    lay = orc.lay
+    H_col = np.repeat(np.arange(orc.H_sp.shape[1]), np.diff(orc.H_sp.indptr))
+    assert np.array_equal(orc.H_sp.indices[orc.h_pos], lay.win_x[orc.h_t, orc.h_a])
+    assert np.array_equal(H_col[orc.h_pos], lay.win_x[orc.h_t, orc.h_b])
+
+
+def test_mapped_functions_are_shared_per_frames_and_threads():
+    fn = framemodel.frame_functions(()).values
+    try:
+        framemodel.set_map_threads(2)
+        a = framemodel.mapped(fn, 6, range(1, 6))
+        assert framemodel.mapped(fn, 6, range(1, 6)) is a
+        assert framemodel.mapped(fn, 7, range(1, 6)) is not a
+        assert framemodel.mapped(fn, 6, range(1, 6), threads=False) is not a
+        framemodel.set_map_threads(1)
+        assert framemodel.mapped(fn, 6, range(1, 6)) is framemodel.mapped(fn, 6, range(1, 6), threads=False)
+    finally:
+        framemodel.set_map_threads(None)
