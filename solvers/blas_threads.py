@@ -33,6 +33,7 @@ _SYMBOLS = (
 )
 _lock = threading.Lock()
 _controls = {}  # library file -> (get, put) or None
+_single_scanned = False  # single_threaded_blas has looked for the libraries
 
 
 def _library_files():
@@ -90,13 +91,22 @@ def _controls_once():
     return [c for c in _controls.values() if c is not None]
 
 
-def single_threaded_blas():
+def single_threaded_blas(rescan=True):
     """Set every OpenBLAS pool found to one thread for the rest of the process.
 
+    ``rescan=False`` sets the pools found by an earlier call of this function again
+    without looking for new libraries (reading ``/proc/self/maps`` took 1-4 ms, for
+    each interpolation segment); with no earlier call it looks as ``rescan=True`` does.
     Never raises.
     """
+    global _single_scanned
     with _lock:
-        for _get, put in _controls_once():
+        if rescan or not _single_scanned:
+            controls = _controls_once()
+            _single_scanned = True
+        else:
+            controls = [c for c in _controls.values() if c is not None]
+        for _get, put in controls:
             try:
                 put(1)
             except (OSError, ValueError):

@@ -249,7 +249,8 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     SegmentSolution
     """
     import casadi as ca
-    single_threaded_blas()
+    # casadi is imported by now: the first segment of a process finds every OpenBLAS
+    single_threaded_blas(rescan=False)
     t_start = time.perf_counter()
     s = prob.settings
     lay = Layout(seg, prob.dt, s)
