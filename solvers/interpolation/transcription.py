@@ -314,11 +314,16 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
 
     def jg_cb(y, p, wanted):
         x = y * scale
-        data = orc.jacobian(x) * j_scale if wanted[1] else None
+        data = None
+        if wanted[1]:
+            data = orc.jacobian(x)
+            data *= j_scale
         return [orc.g(x) if wanted[0] else None, data]
 
     def h_cb(y, p, lf, lg, wanted):
-        return [orc.hess(y * scale, float(lf[0]), lg) * h_scale]
+        data = orc.hess(y * scale, float(lf[0]), lg)
+        data *= h_scale
+        return [data]
 
     cbs = [CB("f", f_cb, [spx, sp0], [sp1]), CB("g", g_cb, [spx, sp0], [spg]),
            CB("grad_f", gf_cb, [spx, sp0], [sp1, spx]), CB("jac_g", jg_cb, [spx, sp0], [spg, spJ]),
