@@ -33,7 +33,7 @@ _SYMBOLS = (
 )
 _lock = threading.Lock()
 _controls = {}  # library file -> (get, put) or None
-_single_scanned = False  # single_threaded_blas has looked for the libraries
+_single_scanned = False  # single_threaded_blas has looked for the libraries, with casadi loaded
 
 
 def _library_files():
@@ -96,14 +96,16 @@ def single_threaded_blas(rescan=True):
 
     ``rescan=False`` sets the pools found by an earlier call of this function again
     without looking for new libraries (reading ``/proc/self/maps`` took 1-4 ms, for
-    each interpolation segment); with no earlier call it looks as ``rescan=True`` does.
+    each interpolation segment); it looks as ``rescan=True`` does when no earlier call
+    looked with casadi imported (casadi brings its own OpenBLAS; numpy's and scipy's
+    are loaded by every look).
     Never raises.
     """
     global _single_scanned
     with _lock:
         if rescan or not _single_scanned:
             controls = _controls_once()
-            _single_scanned = True
+            _single_scanned = "casadi" in sys.modules
         else:
             controls = [c for c in _controls.values() if c is not None]
         for _get, put in controls:

@@ -27,3 +27,23 @@ def test_single_threaded_blas_without_rescan_looks_the_first_time(monkeypatch):
     blas_threads.single_threaded_blas(rescan=False)
     blas_threads.single_threaded_blas(rescan=False)
     assert calls == [1]
+
+
+def test_single_threaded_blas_looks_again_once_casadi_is_loaded(monkeypatch):
+    """A look before casadi was imported does not count: its OpenBLAS comes later."""
+    import sys
+    monkeypatch.setattr(blas_threads, "_single_scanned", False)
+    calls = []
+    real = blas_threads._library_files
+    monkeypatch.setattr(blas_threads, "_library_files", lambda: calls.append(1) or real())
+    casadi = sys.modules.pop("casadi", None)
+    try:
+        blas_threads.single_threaded_blas()
+        assert blas_threads._single_scanned is False
+    finally:
+        if casadi is not None:
+            sys.modules["casadi"] = casadi
+    import casadi as _  # noqa: F401
+    blas_threads.single_threaded_blas(rescan=False)
+    blas_threads.single_threaded_blas(rescan=False)
+    assert calls == [1, 1]
