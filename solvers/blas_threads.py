@@ -91,19 +91,17 @@ def _controls_once():
     return [c for c in _controls.values() if c is not None]
 
 
-def single_threaded_blas(rescan=True):
+def single_threaded_blas():
     """Set every OpenBLAS pool found to one thread for the rest of the process.
 
-    ``rescan=False`` sets the pools found by an earlier call of this function again
-    without looking for new libraries (reading ``/proc/self/maps`` took 1-4 ms, for
-    each interpolation segment); it looks as ``rescan=True`` does when no earlier call
-    looked with casadi imported (casadi brings its own OpenBLAS; numpy's and scipy's
-    are loaded by every look).
-    Never raises.
+    Looks for the libraries until a look was made with casadi imported (casadi brings
+    its own OpenBLAS; numpy's and scipy's are loaded by every look); after that it sets
+    the pools found again without looking (reading ``/proc/self/maps`` took 1-4 ms, for
+    each interpolation segment).  Never raises.
     """
     global _single_scanned
     with _lock:
-        if rescan or not _single_scanned:
+        if not _single_scanned:
             controls = _controls_once()
             _single_scanned = "casadi" in sys.modules
         else:

@@ -250,7 +250,7 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     """
     import casadi as ca
     # casadi is imported by now: the first segment of a process finds every OpenBLAS
-    single_threaded_blas(rescan=False)
+    single_threaded_blas()
     t_start = time.perf_counter()
     s = prob.settings
     lay = Layout(seg, prob.dt, s)
