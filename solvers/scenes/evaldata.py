@@ -22,7 +22,7 @@ from .. import names
 from ..skeleton import default_sole_heights, standing_height
 from .motions import Motion, contact_intervals, measured_lengths
 
-__all__ = ["load_bvh", "load_deepmimic", "detect_ground_contacts", "y_up_to_z_up", "resample_points",
+__all__ = ["load_bvh", "bvh_points", "parse_bvh_text", "load_deepmimic", "detect_ground_contacts", "y_up_to_z_up", "resample_points",
            "CMU_UNIT_M", "BvhError"]
 
 CMU_UNIT_M = 0.056444          # CMU mocap length unit in metres
@@ -201,7 +201,14 @@ def _finish(name, fps, points, sole, mass_kg, meta, fps_out, detect, tips=None):
 
 def _parse_bvh(path):
     with open(path, "r", encoding="utf-8", errors="replace") as f:
-        text = f.read()
+        return parse_bvh_text(f.read(), path)
+
+
+def parse_bvh_text(text, path="BVH"):
+    """Hierarchy, frame time (s) and channel values (F, channels) of a BVH text.
+
+    ``path`` is only named in the error messages.  Raises :class:`BvhError`.
+    """
     head, sep, motion = text.partition("MOTION")
     if not sep:
         raise BvhError(f"{path}: no MOTION section; is this a BVH file?")
@@ -291,6 +298,56 @@ _BVH_JOINTS = {
 }
 
 
+def bvh_points(joints, data, scale=CMU_UNIT_M, source="BVH"):
+    """The 18 points (Z up, metres) of BVH frames with CMU joint naming.
+
+    The mapping of :func:`load_bvh`, for frames that need not be one motion
+    (the pose prior's tool samples single frames of many clips).
+
+    Parameters
+    ----------
+    joints : list of dict
+        The hierarchy, as parsed from the file's header.
+    data : ndarray, shape (F, channels)
+        Channel values of F frames.
+    scale : float
+        Metres per file length unit.
+    source : str
+        Named in the error message.
+
+    Returns
+    -------
+    points : ndarray, shape (F, 18, 3)
+    tips : dict
+        ``toe.L`` / ``toe.R`` end-site positions (F, 3) where the file has them.
+
+    Raises
+    ------
+    BvhError
+        A joint of the mapping is missing.
+    """
+    index = {j["name"]: i for i, j in enumerate(joints)}
+    need = list(_BVH_JOINTS.values()) + ["Spine1", "LeftShoulder", "RightShoulder"]
+    missing = [n for n in need if n not in index]
+    if missing:
+        raise BvhError(f"{source}: missing joints {', '.join(missing)} (CMU naming expected)")
+    pos, rot = _bvh_fk(joints, np.atleast_2d(np.asarray(data, float)))
+    F = len(pos)
+    P = np.zeros((F, len(names.POINTS), 3))
+    for p, j in _BVH_JOINTS.items():
+        P[:, _P[p]] = pos[:, index[j]]
+    P[:, _P["pelvis"]] = 0.5 * (P[:, _P["hip.L"]] + P[:, _P["hip.R"]])
+    # shoulder rest positions in the Spine1 frame (the clavicle joints sit on Spine1)
+    mid = 0.5 * sum(joints[index[s]]["offset"] + joints[index[a]]["offset"]
+                    for s, a in (("LeftShoulder", "LeftArm"), ("RightShoulder", "RightArm")))
+    sp = index["Spine1"]
+    P[:, _P["thorax"]] = pos[:, sp] + np.einsum("fij,j->fi", rot[:, sp], mid)
+    P = y_up_to_z_up(P) * float(scale)
+    tips = {f"toe.{x}": y_up_to_z_up(pos[:, index[f"{n}ToeBase_end"]]) * float(scale)
+            for x, n in (("L", "Left"), ("R", "Right")) if f"{n}ToeBase_end" in index}
+    return P, tips
+
+
 def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_options=None):
     """Load a BVH recording (CMU skeleton naming) as a Motion.
 
@@ -329,25 +386,7 @@ def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_
         Unreadable file or a joint of the mapping is missing.
     """
     joints, frame_time, data = _parse_bvh(path)
-    index = {j["name"]: i for i, j in enumerate(joints)}
-    need = list(_BVH_JOINTS.values()) + ["Spine1", "LeftShoulder", "RightShoulder"]
-    missing = [n for n in need if n not in index]
-    if missing:
-        raise BvhError(f"{path}: missing joints {', '.join(missing)} (CMU naming expected)")
-    pos, rot = _bvh_fk(joints, data)
-    F = len(data)
-    P = np.zeros((F, len(names.POINTS), 3))
-    for p, j in _BVH_JOINTS.items():
-        P[:, _P[p]] = pos[:, index[j]]
-    P[:, _P["pelvis"]] = 0.5 * (P[:, _P["hip.L"]] + P[:, _P["hip.R"]])
-    # shoulder rest positions in the Spine1 frame (the clavicle joints sit on Spine1)
-    mid = 0.5 * sum(joints[index[s]]["offset"] + joints[index[a]]["offset"]
-                    for s, a in (("LeftShoulder", "LeftArm"), ("RightShoulder", "RightArm")))
-    sp = index["Spine1"]
-    P[:, _P["thorax"]] = pos[:, sp] + np.einsum("fij,j->fi", rot[:, sp], mid)
-    P = y_up_to_z_up(P) * float(scale)
-    tips = {f"toe.{x}": y_up_to_z_up(pos[:, index[f"{n}ToeBase_end"]]) * float(scale)
-            for x, n in (("L", "Left"), ("R", "Right")) if f"{n}ToeBase_end" in index}
+    P, tips = bvh_points(joints, data, scale, source=path)
     fps_file = 1.0 / frame_time
     # CMU conversions often start with a rest pose the actor "teleports" from
     dropped = 0

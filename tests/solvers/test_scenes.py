@@ -451,3 +451,23 @@ def test_deepmimic_loader(clip):
     cam = static_camera(m)
     cap, _ = make_capture(m, cam, extrinsics="static")
     validate(cap)
+
+
+def test_bvh_points_of_single_frames_match_the_loader():
+    """``bvh_points`` is the loader's mapping, usable on frames that are not one motion."""
+    if not os.path.exists(CMU):
+        pytest.skip("shared/evaldata is absent")
+    from solvers.scenes.evaldata import BvhError, bvh_points, parse_bvh_text
+    text = open(CMU).read()
+    joints, frame_time, data = parse_bvh_text(text, CMU)
+    assert frame_time == pytest.approx(1 / 120, rel=1e-3) and data.shape[1] == 96
+    P, tips = bvh_points(joints, data[[500, 9, 1500]])
+    m = load_bvh(CMU)
+    drop = m.meta["dropped_leading_frames"]
+    # the loader's points are these with the floor moved under the lowest sole: one
+    # translation for the whole clip, nothing else
+    d = P[[0, 2]] - m.points[[500 - drop, 1500 - drop]]
+    assert np.abs(d - d[0, 0]).max() < 1e-9
+    assert set(tips) == {"toe.L", "toe.R"}
+    with pytest.raises(BvhError, match="mine.bvh: missing joints"):
+        bvh_points([j for j in joints if j["name"] != "LeftForeArm"], data[:1], source="mine.bvh")

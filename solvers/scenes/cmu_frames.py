@@ -1,0 +1,192 @@
+"""Single frames of CMU motion-capture clips: points for the pose prior, moments for a benchmark.
+
+The CMU Graphics Lab database (free for all uses) in the BVH conversion of
+``una-dinosauria/cmu-mocap`` (the conversion of ``shared/evaldata``'s 01_01) is
+reachable here only a few frames at a time, so what is kept of it are text
+files of sampled frames, not clips.  A directory of them holds:
+
+* ``offsets_*.txt``: ``clip path <TAB> the 114 numbers of its header's 38
+  OFFSET lines`` (a subject's clips share one skeleton, so one row per subject
+  serves all its clips; a row names the clip it came from);
+* ``frames_*.txt`` (the pose prior's samples): ``clip path <TAB> character
+  offset <TAB> one frame's 96 channel values``, the first complete frame line
+  after that offset of the clip;
+* ``clips_*.txt`` (the benchmark's moments): ``clip path <TAB> offset <TAB>
+  frame <TAB> the next frame``, eight rows per clip at 15, 25, ..., 85 % of it.
+
+The hierarchy (joint names, channel order) is every CMU conversion's; it is
+read from a template BVH of the same conversion and given each subject's
+offsets.  How this machine's files were gathered, and what was measured with
+them: ``docs/design/keyframes.md``, "Session 9".
+"""
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .. import names
+from ..skeleton import default_sole_heights, standing_height
+from .evaldata import CMU_UNIT_M, _handedness_fix, bvh_points, parse_bvh_text
+from .motions import Motion, measured_lengths
+
+__all__ = ["subject_of", "frames_points", "load_samples", "load_moments", "EXCLUDED_SUBJECTS"]
+
+# The benchmarks' CMU clip is subject 1's (01_01): never a sample.
+EXCLUDED_SUBJECTS = (1,)
+N_CHANNELS = 96
+N_OFFSET_VALUES = 114
+CMU_FPS = 120.0
+# Channel columns (start, stop) of the legs from the hip to the ankle and of
+# the arms from the shoulder to the elbow.  A limb whose every value is
+# exactly 0 was not captured in that trial (whole legs of subjects 13, 28, 30
+# and 79, the arms of 87_02): it is not a pose.
+_LIMB_COLUMNS = ((9, 18), (24, 33), (57, 63), (78, 84))
+_OFFSET = re.compile(r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)")
+_P = names.POINT_INDEX
+# A moment's foot point is on the ground within this height of its sole (m)
+# and below this speed between its two frames (m/s).
+CONTACT_HEIGHT_M = 0.03
+CONTACT_SPEED_MPS = 0.5
+
+
+def subject_of(path):
+    """The CMU subject number of a clip path such as ``013/13_07.bvh``."""
+    return int(Path(path).name.split("_")[0])
+
+
+def _rows(directory, pattern, n_groups, n_values):
+    """``(leading fields, [arrays of n_values])`` of each row of the matching files."""
+    for f in sorted(Path(directory).glob(pattern)):
+        for number, line in enumerate(f.read_text().splitlines(), 1):
+            if not line.strip():
+                continue
+            fields = line.split("\t")
+            groups = [g.split() for g in fields[-n_groups:]]
+            if len(fields) <= n_groups or any(len(g) != n_values for g in groups):
+                raise ValueError(f"{f}:{number}: expected the clip path, then {n_groups} tab-separated "
+                                 f"group(s) of {n_values} values, got {[len(g) for g in groups]}")
+            yield fields[:-n_groups], [np.array([float(v) for v in g]) for g in groups]
+
+
+def _template_head(template):
+    head = Path(template).read_text().partition("MOTION")[0]
+    if len(_OFFSET.findall(head)) * 3 != N_OFFSET_VALUES:
+        raise ValueError(f"{template}: expected the CMU hierarchy's 38 OFFSET lines")
+    return head
+
+
+def _offsets(directory):
+    return {subject_of(key[0]): values[0] for key, values in _rows(directory, "offsets_*.txt", 1, N_OFFSET_VALUES)}
+
+
+def frames_points(head, offsets, frames, source="CMU"):
+    """Points (n, 18, 3) (Z up, m) of CMU frames (n, 96) of a skeleton with these offsets.
+
+    ``head`` is a template's header text (up to ``MOTION``), ``offsets`` its
+    114 OFFSET numbers for this subject.
+    """
+    it = iter(np.asarray(offsets, float))
+    text = _OFFSET.sub(lambda m: "OFFSET %r %r %r" % (next(it), next(it), next(it)), head)
+    frames = np.atleast_2d(frames)
+    body = "\n".join(" ".join(map(repr, row)) for row in frames)
+    joints, _, data = parse_bvh_text(f"{text}MOTION\nFrames: {len(frames)}\nFrame Time: {1 / CMU_FPS!r}\n"
+                                     f"{body}\n", source)
+    return bvh_points(joints, data, CMU_UNIT_M, source)[0]
+
+
+def _uncaptured(values):
+    return any(np.all(values[a:b] == 0.0) for a, b in _LIMB_COLUMNS)
+
+
+def load_samples(directory, template):
+    """The pose prior's samples: ``(clip paths, points (N, 18, 3), dropped clip paths)``.
+
+    Subject 1 is left out; a frame with a limb never captured is dropped.
+    Raises ValueError naming the file and line of a malformed row, or a
+    subject without an offsets row.
+    """
+    head = _template_head(template)
+    offsets = _offsets(directory)
+    paths, points, dropped = [], [], []
+    for (path, _offset), (values,) in _rows(directory, "frames_*.txt", 1, N_CHANNELS):
+        subject = subject_of(path)
+        if subject in EXCLUDED_SUBJECTS:
+            continue
+        if _uncaptured(values):
+            dropped.append(path)
+            continue
+        if subject not in offsets:
+            raise ValueError(f"{directory}: no offsets row for subject {subject} ({path})")
+        paths.append(path)
+        points.append(frames_points(head, offsets[subject], values, path)[0])
+    return paths, np.array(points).reshape(-1, len(names.POINTS), 3), dropped
+
+
+def _moment_motion(path, Pa, Pb):
+    """A 15-frame Motion of 8 moments (odd frames) with midpoints between them.
+
+    The moments are about half a second apart, so no foot may stay put from one
+    to the next: the midpoint frames have no contact, and every contact is one
+    moment long.  Contacts come from the sole height and the speed between a
+    moment's two frames; the floor is the lowest sole of the feet that are slow.
+    """
+    both, mirrored = _handedness_fix(np.concatenate([Pa, Pb]))
+    Pa, Pb = both[:len(Pa)], both[len(Pa):]
+    lengths = measured_lengths(Pa).mean(axis=0)
+    sym = lengths.copy()
+    for a, b in names.SYMMETRIC_PAIRS:
+        sym[names.BONE_INDEX[a]] = sym[names.BONE_INDEX[b]] = 0.5 * (lengths[names.BONE_INDEX[a]]
+                                                                   + lengths[names.BONE_INDEX[b]])
+    sole = default_sole_heights(standing_height(sym, default_sole_heights(1.75)["ankle"]))
+    speed = {p: np.linalg.norm(Pb[:, _P[p]] - Pa[:, _P[p]], axis=-1) * CMU_FPS for p in names.FOOT_CONTACT_POINTS}
+    levels = []
+    for p in names.FOOT_CONTACT_POINTS:
+        z = Pa[:, _P[p], 2] - sole["ankle" if p.startswith("ankle") else "toe"]
+        slow = speed[p] < 0.2
+        levels.append(float((z[slow] if slow.any() else z).min()))
+    Pa = Pa - np.array([0.0, 0.0, min(levels)])
+    F = 2 * len(Pa) - 1
+    P = np.zeros((F, len(names.POINTS), 3))
+    P[0::2] = Pa
+    P[1::2] = 0.5 * (Pa[:-1] + Pa[1:])
+    contacts = {}
+    for p in names.FOOT_CONTACT_POINTS:
+        c = np.zeros(F, bool)
+        c[0::2] = ((Pa[:, _P[p], 2] - sole["ankle" if p.startswith("ankle") else "toe"] < CONTACT_HEIGHT_M)
+                   & (speed[p] < CONTACT_SPEED_MPS))
+        contacts[p] = c
+    height = standing_height(sym, sole["ankle"])
+    name = Path(path).stem
+    return Motion(name, 2.0, P, None, lengths, sole, contacts, 70.0, float(height), 1,
+                  {"source": path, "format": "cmu moments", "mirrored": mirrored})
+
+
+def load_moments(directory, template):
+    """The benchmark's clips: ``([Motion], [skipped clip paths])``, in path order.
+
+    One Motion per clip of ``clips_*.txt``, of 15 frames: the clip's 8 moments
+    at frames 1, 3, ..., 15 and midpoints between them (see
+    :func:`_moment_motion`), so 8 keyframes evenly spaced over it are the
+    moments.  A clip with a limb never captured at one of its moments is
+    skipped.  Raises ValueError for a malformed row, or a clip without 8
+    moments or without an offsets row.
+    """
+    head = _template_head(template)
+    offsets = _offsets(directory)
+    clips, skipped = {}, []
+    for (path, offset), (a, b) in _rows(directory, "clips_*.txt", 2, N_CHANNELS):
+        if _uncaptured(a) or _uncaptured(b):
+            skipped.append(path)
+        clips.setdefault(path, []).append((int(offset), a, b))
+    skipped = sorted(set(skipped))
+    out = []
+    for path in sorted(set(clips) - set(skipped)):
+        rows = sorted(clips[path], key=lambda r: r[0])
+        subject = subject_of(path)
+        if len(rows) != 8 or subject not in offsets:
+            raise ValueError(f"{directory}: {path} needs 8 moments and an offsets row "
+                             f"(has {len(rows)}{'' if subject in offsets else ', no offsets'})")
+        P = frames_points(head, offsets[subject], np.stack([r[1] for r in rows] + [r[2] for r in rows]), path)
+        out.append(_moment_motion(path, P[:8], P[8:]))
+    return out, skipped
