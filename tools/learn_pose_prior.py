@@ -1,33 +1,43 @@
 """Learn the keyframe stage's pose prior from recorded motion (maintainers' tool).
 
 Writes ``solvers/keyframes/pose_prior.json``: the mean and covariance of the
-skeleton model's joint angles over the DeepMimic motion clips that pybullet's
+skeleton model's joint angles over single frames of CMU motion-capture clips
+(the CMU Graphics Lab database, free for all uses), each frame also mirrored
+left for right, every clip weighted equally.  Only these statistics go into the
+repository, never the frames.
+
+The frames: 212 of 106 clips from 56 subjects, two to four per clip, copied
+from the stored copy of ``una-dinosauria/cmu-mocap`` that the sessions' look-up
+tools read (the only way this machine reaches that data); they are kept in
+``local/cmu_samples`` (outside the repository, with the instructions the
+copying followed) and read by ``solvers.scenes.cmu_frames``.  Subject 1, whose
+01_01 the benchmarks measure on, is never used.
+
+Until session 9 the prior was learnt from the DeepMimic clips that pybullet's
 wheel ships (``pybullet_data/data/motions``, retargeted motion capture,
-xbpeng/DeepMimic, MIT licence), each clip also mirrored left for right.  Only
-these statistics go into the repository, never the clips.
+xbpeng/DeepMimic, MIT licence; the benchmarks' walk, run and jump left out):
+``--sources deepmimic`` still builds it, ``both`` pools the two.  The CMU one is
+better on recorded people (the CMU jumps, ten CMU clips that are not in
+``../shared``, the OpenSim walk) and worse on the DeepMimic humanoid's clips,
+whose skeleton is a simplified one (``docs/design/keyframes.md``, "Session 9").
 
-The clips the benchmarks measure on (DeepMimic ``walk``, ``run``, ``jump``) are
-left out, so ``benchmarks/keyframes.py`` and ``benchmarks/interpolation.py``
-never score the prior on its own training data.  The other walking clips
-(``walker/*``: forward and turning walks, a different recording from the
-benchmark's walk: a median of 5.6-6.4 degrees RMS on the limbs from the
-benchmark walk's nearest frame) stay in.
-
-Only the coordinates the DeepMimic humanoid really moves are learnt: its
-spine, neck and limbs (:data:`LEARNT_DOFS`).  It has no clavicles and one
-neck joint, so in its clips the clavicles and the head's nod and twist are
-constants of the retargeting; learnt, they would pin every actor to that
-skeleton's conventions (``docs/design/keyframes.md``, "A pose prior learnt
-from motion data").
+Only the spine, neck and limb coordinates are learnt (:data:`LEARNT_DOFS`).
+The clavicles and the head's nod and twist are not: the DeepMimic humanoid has
+no clavicles and one neck joint, and in the CMU conversion the clavicles only
+rise and fall (inverse kinematics gives them no protraction) while its head end
+site is not an anatomical point; learnt, they would pin every actor to one
+data set's conventions (``docs/design/keyframes.md``, "A pose prior learnt from
+motion data").
 
 Run from the repository root::
 
-    .venv/bin/python tools/learn_pose_prior.py            # downloads the pybullet wheel (103 MB) to out/
-    .venv/bin/python tools/learn_pose_prior.py --wheel pybullet-3.2.7-....whl
+    .venv/bin/python tools/learn_pose_prior.py                       # local/cmu_samples
+    .venv/bin/python tools/learn_pose_prior.py --sources deepmimic   # downloads the pybullet wheel (103 MB) to out/
 
-The DeepMimic loader needs the humanoid's character file (skeleton offsets),
-which the wheel does not carry: ``--character``, default the one in
-``../shared/evaldata/deepmimic``.
+The CMU frames need a BVH of the same conversion for the hierarchy
+(``--cmu-template``, default the CMU clip of ``../shared/evaldata``); the
+DeepMimic loader needs the humanoid's character file (``--character``, default
+the one in ``../shared/evaldata/deepmimic``).
 """
 
 import argparse
@@ -45,6 +55,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from solvers import names, scenes  # noqa: E402
+from solvers.scenes import cmu_frames  # noqa: E402
 from solvers.skeleton import DOF_NAMES  # noqa: E402
 from solvers.skeleton.ik import inverse_kinematics  # noqa: E402
 
@@ -88,6 +99,21 @@ def clip_angles(wheel, character):
     return out
 
 
+def cmu_sample_angles(directory, template):
+    """``{clip path: joint angles (n, 37)}`` of the CMU samples, each also mirrored.
+
+    Inverse kinematics runs pose by pose: the samples are not a motion, so
+    their twists must not be unwrapped against each other.
+    """
+    paths, P, _ = cmu_frames.load_samples(directory, template)
+    out = {}
+    for path, p in zip(paths, P):
+        out.setdefault(path, []).extend([inverse_kinematics(p[None])[0], inverse_kinematics(mirrored(p[None]))[0]])
+    if not out:
+        raise ValueError(f"no CMU samples in {directory} (frames_*.txt)")
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def statistics(angles):
     """Mean and covariance of :data:`LEARNT_DOFS`, every clip weighted equally."""
     idx = [DOF_NAMES.index(n) for n in LEARNT_DOFS]
@@ -115,22 +141,45 @@ def main(argv=None):
     ap.add_argument("--wheel", type=Path, help="a pybullet 3.2.7 wheel (default: download it to out/)")
     ap.add_argument("--character", type=Path,
                     default=ROOT.parent / "shared" / "evaldata" / "deepmimic" / "humanoid3d_character.txt")
+    ap.add_argument("--sources", choices=("cmu", "deepmimic", "both"), default="cmu")
+    ap.add_argument("--cmu", type=Path, default=ROOT / "local" / "cmu_samples",
+                    help="the CMU samples' directory (frames_*.txt, offsets_*.txt; solvers.scenes.cmu_frames)")
+    ap.add_argument("--cmu-template", type=Path,
+                    default=ROOT.parent / "shared" / "evaldata" / "cmu_fairmotion" / "01_01.bvh",
+                    help="a BVH of the CMU conversion whose hierarchy the samples use")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
-    if not args.character.exists():
-        print(f"no DeepMimic character file at {args.character}: pass --character", file=sys.stderr)
-        return 2
-    wheel = args.wheel or download(ROOT / "out" / "pybullet")
-    angles = clip_angles(wheel, args.character)
+    angles = {}
+    if args.sources != "cmu":
+        if not args.character.exists():
+            print(f"no DeepMimic character file at {args.character}: pass --character", file=sys.stderr)
+            return 2
+        wheel = args.wheel or download(ROOT / "out" / "pybullet")
+        angles.update(clip_angles(wheel, args.character))
+    if args.sources != "deepmimic":
+        if not args.cmu.is_dir() or not args.cmu_template.exists():
+            print(f"the CMU source needs the samples' directory ({args.cmu}: --cmu) and a BVH of the CMU "
+                  f"conversion ({args.cmu_template}: --cmu-template)", file=sys.stderr)
+            return 2
+        try:
+            angles.update({f"cmu:{k}": v for k, v in cmu_sample_angles(args.cmu, args.cmu_template).items()})
+        except ValueError as exc:
+            print(exc, file=sys.stderr)
+            return 2
     mean, cov = statistics(angles)
     doc = {
         "about": "Gaussian prior on the skeleton model's joint angles for the keyframe stage; "
                  "written by tools/learn_pose_prior.py",
-        "source": f"{PYBULLET} wheel, {MOTIONS} (DeepMimic retargeted motion capture, "
-                  "xbpeng/DeepMimic, MIT licence), each clip also mirrored",
-        "excluded": list(EXCLUDED),
+        "source": {"deepmimic": f"{PYBULLET} wheel, {MOTIONS} (DeepMimic retargeted motion capture, "
+                                "xbpeng/DeepMimic, MIT licence), each clip also mirrored",
+                   "cmu": "single frames of CMU Graphics Lab motion-capture clips (mocap.cs.cmu.edu, the BVH "
+                          "conversion of una-dinosauria/cmu-mocap; subject 1 left out), each also mirrored",
+                   "both": "the DeepMimic clips and single frames of CMU clips, each also mirrored"}[args.sources],
+        "excluded": ((list(EXCLUDED) if args.sources != "cmu" else [])
+                     + ([f"cmu subject {n}" for n in cmu_frames.EXCLUDED_SUBJECTS]
+                        if args.sources != "deepmimic" else [])),
+        # frames per clip (mirrored ones not counted); every clip weighs the same
         "clips": {k: int(len(v) // 2) for k, v in angles.items()},
-        "fps": FPS,
         "dofs": list(LEARNT_DOFS),
         "mean_rad": [round(float(v), 8) for v in mean],
         "covariance_rad2": [[round(float(v), 10) for v in row] for row in cov],

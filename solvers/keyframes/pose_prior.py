@@ -5,17 +5,19 @@ leave loose (mostly depth along the rays) goes wherever the noise puts it.
 The prior says which poses people take:
 
 * a Gaussian over the spine, neck and limb angles, learnt from recorded
-  motion (``pose_prior.json``, written by ``tools/learn_pose_prior.py``:
-  DeepMimic clips that the benchmarks do not measure on, mirrored), and
-* narrow pulls to rest on the head's nod and twist, which those clips do not
-  move (:data:`REST_PRIOR_DEG`).
+  motion (``pose_prior.json``, written by ``tools/learn_pose_prior.py``: 212
+  frames of 106 CMU motion-capture clips from 56 subjects, mirrored; not the
+  subject whose clip the benchmarks measure on), and
+* narrow pulls to rest on the head's nod and twist, which it does not learn
+  (:data:`REST_PRIOR_DEG`).
 
 An actor whose poses are not everyday or athletic ones (contortion, a person
 lying, random test poses) declares ``pose_prior = "minimal"``: then only the
 narrow pulls to rest of :data:`MINIMAL_PRIOR_DEG` apply, the whole prior
 before the learnt one.  The learnt prior costs such poses a lot: on the
-tests' random key poses at 1 px, 9.8 cm against 5.1 cm
-(``docs/design/keyframes.md``, "A pose prior learnt from motion data").
+tests' random key poses at 1 px, 6.4 cm against 4.5 cm
+(``docs/design/keyframes.md``, "A pose prior learnt from motion data" and
+"Session 9").
 
 Both are scaled by the annotation precision: the image term is in pixels, so
 the prior's precision is multiplied by ``sigma_px ** 2`` (the Bayesian

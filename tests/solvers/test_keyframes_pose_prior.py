@@ -91,7 +91,7 @@ def _error(motion, camera, kind, seeds, **options):
 
 
 def test_the_learnt_prior_beats_the_minimal_one_on_everyday_motion():
-    """Measured: a procedural walk at 2 px, seeds 0-2: 3.34 cm learnt against 3.93 minimal."""
+    """Measured: a procedural walk at 2 px, seeds 0-2: 3.41 cm learnt against 3.88 minimal."""
     m = scenes.procedural_walk(seed=3)
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
     assert _error(m, cam, "learnt", range(3)) < 0.93 * _error(m, cam, "minimal", range(3))
@@ -99,7 +99,7 @@ def test_the_learnt_prior_beats_the_minimal_one_on_everyday_motion():
 
 def test_unusual_poses_want_the_minimal_prior():
     """Uniformly random key poses are not everyday motion: the learnt prior pulls them
-    towards it (measured at 1 px: 7.2 against 4.5 cm), the minimal one does not."""
+    towards it (measured at 1 px: 6.4 against 4.5 cm), the minimal one does not."""
     m, cam, kf = well_posed_scene(K=6, seed=0)
     err = {}
     for kind in ("learnt", "minimal"):
@@ -113,13 +113,40 @@ def test_unusual_poses_want_the_minimal_prior():
 
 WHEELS = sorted((REPO / "out" / "pybullet").glob("pybullet-3.2.7-*.whl"))
 CHARACTER = REPO.parent / "shared" / "evaldata" / "deepmimic" / "humanoid3d_character.txt"
+CMU_SAMPLES = REPO / "local" / "cmu_samples"
+CMU_TEMPLATE = REPO.parent / "shared" / "evaldata" / "cmu_fairmotion" / "01_01.bvh"
+
+
+def _tool():
+    sys.path.insert(0, str(REPO / "tools"))
+    import learn_pose_prior
+    return learn_pose_prior
+
+
+@pytest.mark.skipif(not CMU_SAMPLES.is_dir() or not CMU_TEMPLATE.exists(),
+                    reason="needs the CMU samples in local/cmu_samples and ../shared/evaldata")
+def test_the_tool_rebuilds_the_committed_prior(tmp_path):
+    out = tmp_path / "prior.json"
+    assert _tool().main(["-o", str(out)]) == 0
+    assert json.loads(out.read_text()) == json.loads(pp.DATA.read_text())
 
 
 @pytest.mark.skipif(not WHEELS or not CHARACTER.exists(),
                     reason="needs the pybullet wheel in out/pybullet and ../shared/evaldata")
-def test_the_tool_rebuilds_the_committed_prior(tmp_path):
-    sys.path.insert(0, str(REPO / "tools"))
-    import learn_pose_prior
+def test_the_tool_still_learns_from_the_deepmimic_clips(tmp_path):
     out = tmp_path / "prior.json"
-    assert learn_pose_prior.main(["--wheel", str(WHEELS[0]), "--character", str(CHARACTER), "-o", str(out)]) == 0
-    assert json.loads(out.read_text()) == json.loads(pp.DATA.read_text())
+    assert _tool().main(["--sources", "deepmimic", "--wheel", str(WHEELS[0]), "--character", str(CHARACTER),
+                         "-o", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert len(doc["clips"]) == 17 and "humanoid3d_walk" in doc["excluded"]
+    index, mean, cov = pp.learnt_gaussian(out)
+    assert len(index) == 24 and np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+@pytest.mark.skipif(not CMU_TEMPLATE.exists(), reason="needs ../shared/evaldata")
+def test_the_tool_says_what_the_cmu_source_needs(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert _tool().main(["--cmu", str(tmp_path / "none"), "-o", str(out)]) == 2
+    assert "--cmu" in capsys.readouterr().err
+    assert _tool().main(["--cmu", str(tmp_path), "-o", str(out)]) == 2
+    assert "no CMU samples in" in capsys.readouterr().err and not out.exists()
