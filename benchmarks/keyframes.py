@@ -6,6 +6,7 @@ Run from the repository root::
     .venv/bin/python benchmarks/keyframes.py --quick         # sigma 2 px, 8 keyframes only
     .venv/bin/python benchmarks/keyframes.py --timing        # 10 keyframes, best of 5 runs
     .venv/bin/python benchmarks/keyframes.py --quick --seeds 10   # steadier: two seeds vary by ~1 cm
+    .venv/bin/python benchmarks/keyframes.py --quick --seeds 10 --moments out/cmu_moments
 
 The recorded motions of ``../shared/evaldata`` (CMU 01_01 forward jumps, the
 DeepMimic jump and walk; skipped when absent) are projected through
@@ -31,6 +32,14 @@ Figures, per setting:
 * ``focal %``: absolute focal-length error (unknown camera);
 * ``time s``: wall time of the solve (median over the seeds);
 * ``warn``: number of diagnostics warnings.
+
+``--moments DIR`` measures on other recordings instead: CMU clips that are not in
+``../shared``, each sampled at 8 moments (15, 25, ..., 85 % of the clip, two
+consecutive frames each; ``solvers.scenes.cmu_frames``), the moments as the 8
+keyframes, every ground contact one moment long.  This machine's are in
+``out/cmu_moments`` (outside the repository; ``docs/design/keyframes.md``,
+"Session 9").  The moments lie seconds apart, so the camera frames a larger
+area than for the clips above.
 
 Targets (issue 3), at sigma = 2 px and 8 keyframes: joint error <= 2.5 cm
 (known camera) and <= 3 cm (unknown focal), focal error <= 3 %, bone
@@ -69,6 +78,23 @@ def load_motions():
         if path.exists():
             out.append((f"deepmimic_{clip}", scenes.load_deepmimic(str(path), fps=30.0), az))
     return out
+
+
+def load_moments(directory):
+    """The CMU clips' moments in ``directory`` as (name, Motion, camera azimuth); None if unusable."""
+    from solvers.scenes.cmu_frames import load_moments as load
+    template = EVALDATA / "cmu_fairmotion" / "01_01.bvh"
+    if not template.exists() or not Path(directory).is_dir():
+        print(f"--moments needs the directory {directory} and the CMU hierarchy of {template}", file=sys.stderr)
+        return None
+    try:
+        motions, skipped = load(directory, template)
+    except ValueError as exc:
+        print(f"--moments: {exc}", file=sys.stderr)
+        return None
+    for path in skipped:
+        print(f"skipped {path}: a limb was not captured at one of its moments")
+    return [(m.name, m, 60.0) for m in motions]
 
 
 def similarity_align(A, B):
@@ -121,8 +147,15 @@ def main():
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--sigma", type=float, nargs="*", default=None)
     parser.add_argument("--keyframes", type=int, nargs="*", default=None)
+    parser.add_argument("--moments", type=Path, default=None,
+                        help="measure on the CMU clips' moments in this directory (clips_*.txt, offsets_*.txt)")
     args = parser.parse_args()
-    motions = load_motions()
+    if args.moments is not None:
+        motions = load_moments(args.moments)
+        if motions is None:
+            return 2
+    else:
+        motions = load_motions()
     if not motions:
         print(f"no recorded motion in {EVALDATA}; nothing to measure")
         return
@@ -161,4 +194,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
