@@ -45,9 +45,16 @@ _LIMB_COLUMNS = ((9, 18), (24, 33), (57, 63), (78, 84))
 _OFFSET = re.compile(r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)")
 _P = names.POINT_INDEX
 # A moment's foot point is on the ground within this height of its sole (m)
-# and below this speed between its two frames (m/s).
-CONTACT_HEIGHT_M = 0.03
+# and below this speed between its two frames (m/s): the recording loaders'
+# thresholds (evaldata.detect_ground_contacts).  Below STANCE_SPEED_MPS a
+# point is taken as resting on the floor when the floor is fitted.
+CONTACT_HEIGHT_M = 0.05
 CONTACT_SPEED_MPS = 0.5
+STANCE_SPEED_MPS = 0.3
+# A floor is fitted as a plane only under toes spread this much across (m) and
+# when it tilts less than this (degrees): more is a fit to too few points.
+FLOOR_SPREAD_M = 0.3
+FLOOR_TILT_MAX_DEG = 3.0
 
 
 def subject_of(path):
@@ -123,29 +130,71 @@ def load_samples(directory, template):
     return paths, np.array(points).reshape(-1, len(names.POINTS), 3), dropped
 
 
+def _floor(Pa, Pb, toe_sole):
+    """``(rotation (3, 3), height)`` that put the floor under the slow toes at ``z = 0``.
+
+    Some clips' floors tilt (one rises 5 cm over a 5.5 m walk), so a plane is
+    fitted to the slow toe points' soles where they spread (a standard deviation
+    of :data:`FLOOR_SPREAD_M`; along one line of steps, only the slope along it)
+    and it tilts less than :data:`FLOOR_TILT_MAX_DEG`; else the floor is level at
+    their median height (at the lowest toe when no toe is slow).
+    """
+    pts = np.concatenate([Pa[:, _P[p]][np.linalg.norm(Pb[:, _P[p]] - Pa[:, _P[p]], axis=-1) * CMU_FPS
+                                       < STANCE_SPEED_MPS] for p in ("toe.L", "toe.R")])
+    pts = pts - np.array([0.0, 0.0, toe_sole])
+    if len(pts) < 3:
+        pts = np.concatenate([Pa[:, _P["toe.L"]], Pa[:, _P["toe.R"]]]) - np.array([0.0, 0.0, toe_sole])
+        return np.eye(3), float(pts[:, 2].min())
+    xy = pts[:, :2] - pts[:, :2].mean(0)
+    _, spread, Vt = np.linalg.svd(xy, full_matrices=False)
+    spread = spread / np.sqrt(len(pts))
+    if spread[0] < FLOOR_SPREAD_M:
+        return np.eye(3), float(np.median(pts[:, 2]))
+    # along a line of steps only the slope along it is known: none across it
+    axes = Vt if spread[1] >= FLOOR_SPREAD_M else Vt[:1]
+    coef, *_ = np.linalg.lstsq(np.c_[xy @ axes.T, np.ones(len(pts))], pts[:, 2], rcond=None)
+    a, b = coef[:-1] @ axes
+    c = float(coef[-1] - np.array([a, b]) @ pts[:, :2].mean(0))
+    if np.degrees(np.arctan(np.hypot(a, b))) > FLOOR_TILT_MAX_DEG:
+        return np.eye(3), float(np.median(pts[:, 2]))
+    n = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
+    axis = np.cross(n, [0.0, 0.0, 1.0])
+    sin, cos = np.linalg.norm(axis), n[2]
+    if sin < 1e-12:
+        return np.eye(3), float(c)
+    k = axis / sin
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    R = np.eye(3) + sin * K + (1.0 - cos) * K @ K
+    return R, float((R @ np.array([0.0, 0.0, c]))[2])
+
+
 def _moment_motion(path, Pa, Pb):
     """A 15-frame Motion of 8 moments (odd frames) with midpoints between them.
 
     The moments are about half a second apart, so no foot may stay put from one
     to the next: the midpoint frames have no contact, and every contact is one
-    moment long.  Contacts come from the sole height and the speed between a
-    moment's two frames; the floor is the lowest sole of the feet that are slow.
+    moment long.  The floor is fitted under the slow toes (:func:`_floor`); the
+    heel's sole height is the ankle's height above it where a foot is flat (both
+    its points slow), else the default.  A foot point touches the ground within
+    :data:`CONTACT_HEIGHT_M` of its sole and below :data:`CONTACT_SPEED_MPS`
+    between its moment's two frames (the recording loaders' thresholds).
     """
     both, mirrored = _handedness_fix(np.concatenate([Pa, Pb]))
-    Pa, Pb = both[:len(Pa)], both[len(Pa):]
-    lengths = measured_lengths(Pa).mean(axis=0)
+    lengths = measured_lengths(both[:len(Pa)]).mean(axis=0)
     sym = lengths.copy()
     for a, b in names.SYMMETRIC_PAIRS:
         sym[names.BONE_INDEX[a]] = sym[names.BONE_INDEX[b]] = 0.5 * (lengths[names.BONE_INDEX[a]]
                                                                    + lengths[names.BONE_INDEX[b]])
     sole = default_sole_heights(standing_height(sym, default_sole_heights(1.75)["ankle"]))
+    R, h = _floor(both[:len(Pa)], both[len(Pa):], sole["toe"])
+    both = both @ R.T - np.array([0.0, 0.0, h])
+    Pa, Pb = both[:len(Pa)], both[len(Pa):]
     speed = {p: np.linalg.norm(Pb[:, _P[p]] - Pa[:, _P[p]], axis=-1) * CMU_FPS for p in names.FOOT_CONTACT_POINTS}
-    levels = []
-    for p in names.FOOT_CONTACT_POINTS:
-        z = Pa[:, _P[p], 2] - sole["ankle" if p.startswith("ankle") else "toe"]
-        slow = speed[p] < 0.2
-        levels.append(float((z[slow] if slow.any() else z).min()))
-    Pa = Pa - np.array([0.0, 0.0, min(levels)])
+    flat = [Pa[k, _P[f"ankle.{x}"], 2] for x in "LR" for k in range(len(Pa))
+            if speed[f"ankle.{x}"][k] < STANCE_SPEED_MPS and speed[f"toe.{x}"][k] < STANCE_SPEED_MPS
+            and Pa[k, _P[f"toe.{x}"], 2] < sole["toe"] + 0.02]
+    if flat:
+        sole = {"ankle": float(np.median(flat)), "toe": sole["toe"]}
     F = 2 * len(Pa) - 1
     P = np.zeros((F, len(names.POINTS), 3))
     P[0::2] = Pa
@@ -157,9 +206,9 @@ def _moment_motion(path, Pa, Pb):
                    & (speed[p] < CONTACT_SPEED_MPS))
         contacts[p] = c
     height = standing_height(sym, sole["ankle"])
-    name = Path(path).stem
-    return Motion(name, 2.0, P, None, lengths, sole, contacts, 70.0, float(height), 1,
-                  {"source": path, "format": "cmu moments", "mirrored": mirrored})
+    return Motion(Path(path).stem, 2.0, P, None, lengths, sole, contacts, 70.0, float(height), 1,
+                  {"source": path, "format": "cmu moments", "mirrored": mirrored,
+                   "floor_tilt_deg": float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))})
 
 
 def load_moments(directory, template):

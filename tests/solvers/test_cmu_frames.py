@@ -65,18 +65,21 @@ def test_moments_make_a_motion_of_single_moment_contacts(tmp_path):
     (m,), skipped = cmu_frames.load_moments(tmp_path, CMU_CLIP)
     assert skipped == []
     assert m.n_frames == 15 and m.name == "02_01"
-    P = bvh_points(joints, data[at])[0]
-    shift = m.points[0] - P[0]
-    assert np.abs(shift[:, :2]).max() < 1e-12                                # only the floor moved
-    assert np.abs(m.points[0::2] - (P + shift[0])).max() < 1e-9
+    P = bvh_points(joints, data[at])[0].reshape(-1, 3)
+    Q = m.points[0::2].reshape(-1, 3)
+    # the clip moved rigidly onto its floor, which tilts at most 3 degrees
+    assert np.abs(np.linalg.norm(Q[:, None] - Q[None], axis=-1)
+                  - np.linalg.norm(P[:, None] - P[None], axis=-1)).max() < 1e-9
+    assert 0.0 <= m.meta["floor_tilt_deg"] <= 3.0
     assert np.allclose(m.points[1::2], 0.5 * (m.points[0:-1:2] + m.points[2::2]))
     for p in names.FOOT_CONTACT_POINTS:
         c = m.ground_contacts[p]
         assert not c[1::2].any()                                              # never across moments
     assert sum(m.ground_contacts[p].sum() for p in names.FOOT_CONTACT_POINTS) >= 8
-    lowest = min(m.point(p)[0::2, 2].min() - m.sole_heights["ankle" if p.startswith("ankle") else "toe"]
-                 for p in names.FOOT_CONTACT_POINTS)
-    assert -0.005 < lowest <= 0.0 + 1e-12
+    for p in names.FOOT_CONTACT_POINTS:                                       # contacts on the floor
+        sole = m.sole_heights["ankle" if p.startswith("ankle") else "toe"]
+        z = m.point(p)[m.ground_contacts[p], 2] - sole
+        assert np.all(np.abs(z) < cmu_frames.CONTACT_HEIGHT_M)
     bad = data[at[3]].copy()
     bad[9:18] = 0.0                                                           # the left leg
     rows[3] = f"002/02_01.bvh\t{at[3]}\t{_values(bad)}\t{_values(data[at[3] + 1])}"
@@ -85,3 +88,21 @@ def test_moments_make_a_motion_of_single_moment_contacts(tmp_path):
     (tmp_path / "clips_a.txt").write_text("\n".join(rows[:3] + rows[4:]) + "\n")
     with pytest.raises(ValueError, match="needs 8 moments"):
         cmu_frames.load_moments(tmp_path, CMU_CLIP)
+
+
+def test_a_tilted_floor_is_levelled():
+    """A clip recorded on a floor that slopes 1 degree along the walk comes out level."""
+    joints, data, _ = _clip()
+    n = len(data)
+    at = np.array([int(n * (0.15 + 0.1 * k)) for k in range(8)])
+    Pa, Pb = bvh_points(joints, data[at])[0], bvh_points(joints, data[at + 1])[0]
+    travel = Pa[-1, names.POINT_INDEX["pelvis"], :2] - Pa[0, names.POINT_INDEX["pelvis"], :2]
+    axis = np.array([-travel[1], travel[0], 0.0]) / np.linalg.norm(travel)
+    t = np.radians(1.0)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
+    level = cmu_frames._moment_motion("002/02_01.bvh", Pa, Pb)
+    tilted = cmu_frames._moment_motion("002/02_01.bvh", Pa @ R.T, Pb @ R.T)
+    assert abs(tilted.meta["floor_tilt_deg"] - 1.0) < abs(level.meta["floor_tilt_deg"]) + 0.2
+    toes = [names.POINT_INDEX[p] for p in ("toe.L", "toe.R")]
+    assert np.abs(tilted.points[0::2][:, toes, 2] - level.points[0::2][:, toes, 2]).max() < 0.01
