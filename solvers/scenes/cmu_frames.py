@@ -20,14 +20,13 @@ offsets.  How this machine's files were gathered, and what was measured with
 them: ``docs/design/keyframes.md``, "Session 9".
 """
 
-import re
 from pathlib import Path
 
 import numpy as np
 
 from .. import names
 from ..skeleton import default_sole_heights, standing_height
-from .evaldata import CMU_UNIT_M, _handedness_fix, bvh_points, parse_bvh_text
+from .evaldata import CMU_UNIT_M, BvhError, _handedness_fix, bvh_points, parse_bvh_text
 from .motions import Motion, measured_lengths
 
 __all__ = ["subject_of", "frames_points", "load_samples", "load_moments", "EXCLUDED_SUBJECTS"]
@@ -42,7 +41,6 @@ CMU_FPS = 120.0
 # exactly 0 was not captured in that trial (whole legs of subjects 13, 28, 30
 # and 79, the arms of 87_02): it is not a pose.
 _LIMB_COLUMNS = ((9, 18), (24, 33), (57, 63), (78, 84))
-_OFFSET = re.compile(r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)")
 _P = names.POINT_INDEX
 # A moment's foot point is on the ground within this height of its sole (m)
 # and below this speed between its two frames (m/s): the recording loaders'
@@ -76,30 +74,34 @@ def _rows(directory, pattern, n_groups, n_values):
             yield fields[:-n_groups], [np.array([float(v) for v in g]) for g in groups]
 
 
-def _template_head(template):
+def _template_joints(template):
+    """The CMU hierarchy of ``template`` (parsed joints, their OFFSETs in file order)."""
     head = Path(template).read_text().partition("MOTION")[0]
-    if len(_OFFSET.findall(head)) * 3 != N_OFFSET_VALUES:
-        raise ValueError(f"{template}: expected the CMU hierarchy's 38 OFFSET lines")
-    return head
+    try:
+        joints, _, _ = parse_bvh_text(f"{head}MOTION\nFrames: 1\nFrame Time: {1 / CMU_FPS!r}\n"
+                                      + " ".join(["0"] * N_CHANNELS) + "\n", str(template))
+    except BvhError:
+        joints = []
+    if 3 * len(joints) != N_OFFSET_VALUES:
+        raise ValueError(f"{template}: not a BVH of the CMU conversion (38 joints and end sites, "
+                         f"{N_CHANNELS} channels)")
+    return joints
 
 
 def _offsets(directory):
     return {subject_of(key[0]): values[0] for key, values in _rows(directory, "offsets_*.txt", 1, N_OFFSET_VALUES)}
 
 
-def frames_points(head, offsets, frames, source="CMU"):
+def frames_points(joints, offsets, frames, source="CMU"):
     """Points (n, 18, 3) (Z up, m) of CMU frames (n, 96) of a skeleton with these offsets.
 
-    ``head`` is a template's header text (up to ``MOTION``), ``offsets`` its
-    114 OFFSET numbers for this subject.
+    ``joints`` is the template's hierarchy (:func:`_template_joints`; the
+    parser lists joints and end sites in the order of their OFFSET lines),
+    ``offsets`` the subject's 114 OFFSET numbers in that order.
     """
-    it = iter(np.asarray(offsets, float))
-    text = _OFFSET.sub(lambda m: "OFFSET %r %r %r" % (next(it), next(it), next(it)), head)
-    frames = np.atleast_2d(frames)
-    body = "\n".join(" ".join(map(repr, row)) for row in frames)
-    joints, _, data = parse_bvh_text(f"{text}MOTION\nFrames: {len(frames)}\nFrame Time: {1 / CMU_FPS!r}\n"
-                                     f"{body}\n", source)
-    return bvh_points(joints, data, CMU_UNIT_M, source)[0]
+    offsets = np.asarray(offsets, float).reshape(-1, 3)
+    subject = [dict(j, offset=o) for j, o in zip(joints, offsets)]
+    return bvh_points(subject, np.atleast_2d(frames), CMU_UNIT_M, source)[0]
 
 
 def _uncaptured(values):
@@ -113,7 +115,7 @@ def load_samples(directory, template):
     Raises ValueError naming the file and line of a malformed row, or a
     subject without an offsets row.
     """
-    head = _template_head(template)
+    joints = _template_joints(template)
     offsets = _offsets(directory)
     paths, points, dropped = [], [], []
     for (path, _offset), (values,) in _rows(directory, "frames_*.txt", 1, N_CHANNELS):
@@ -126,7 +128,7 @@ def load_samples(directory, template):
         if subject not in offsets:
             raise ValueError(f"{directory}: no offsets row for subject {subject} ({path})")
         paths.append(path)
-        points.append(frames_points(head, offsets[subject], values, path)[0])
+        points.append(frames_points(joints, offsets[subject], values, path)[0])
     return paths, np.array(points).reshape(-1, len(names.POINTS), 3), dropped
 
 
@@ -221,7 +223,7 @@ def load_moments(directory, template):
     skipped.  Raises ValueError for a malformed row, or a clip without 8
     moments or without an offsets row.
     """
-    head = _template_head(template)
+    joints = _template_joints(template)
     offsets = _offsets(directory)
     clips, skipped = {}, []
     for (path, offset), (a, b) in _rows(directory, "clips_*.txt", 2, N_CHANNELS):
@@ -236,6 +238,6 @@ def load_moments(directory, template):
         if len(rows) != 8 or subject not in offsets:
             raise ValueError(f"{directory}: {path} needs 8 moments and an offsets row "
                              f"(has {len(rows)}{'' if subject in offsets else ', no offsets'})")
-        P = frames_points(head, offsets[subject], np.stack([r[1] for r in rows] + [r[2] for r in rows]), path)
+        P = frames_points(joints, offsets[subject], np.stack([r[1] for r in rows] + [r[2] for r in rows]), path)
         out.append(_moment_motion(path, P[:8], P[8:]))
     return out, skipped

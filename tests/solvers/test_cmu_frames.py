@@ -51,7 +51,7 @@ def test_bad_sample_rows_are_named(tmp_path):
     (tmp_path / "frames_b.txt").write_text(f"003/03_01.bvh\t0\t{_values(data[900])}\n")
     with pytest.raises(ValueError, match=r"no offsets row for subject 3"):
         cmu_frames.load_samples(tmp_path, CMU_CLIP)
-    with pytest.raises(ValueError, match="38 OFFSET lines"):
+    with pytest.raises(ValueError, match="not a BVH of the CMU conversion"):
         cmu_frames.load_samples(tmp_path, tmp_path / "frames_b.txt")
 
 
