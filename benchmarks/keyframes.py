@@ -6,7 +6,7 @@ Run from the repository root::
     .venv/bin/python benchmarks/keyframes.py --quick         # sigma 2 px, 8 keyframes only
     .venv/bin/python benchmarks/keyframes.py --timing        # 10 keyframes, best of 5 runs
     .venv/bin/python benchmarks/keyframes.py --quick --seeds 10   # steadier: two seeds vary by ~1 cm
-    .venv/bin/python benchmarks/keyframes.py --quick --seeds 10 --moments out/cmu_moments
+    .venv/bin/python benchmarks/keyframes.py --quick --seeds 10 --moments local/cmu_moments
 
 The recorded motions of ``../shared/evaldata`` (CMU 01_01 forward jumps, the
 DeepMimic jump and walk; skipped when absent) are projected through
@@ -37,7 +37,7 @@ Figures, per setting:
 ``../shared``, each sampled at 8 moments (15, 25, ..., 85 % of the clip, two
 consecutive frames each; ``solvers.scenes.cmu_frames``), the moments as the 8
 keyframes, every ground contact one moment long.  This machine's are in
-``out/cmu_moments`` (outside the repository; ``docs/design/keyframes.md``,
+``local/cmu_moments`` (outside the repository; ``docs/design/keyframes.md``,
 "Session 9").  The moments lie seconds apart, so the camera frames a larger
 area than for the clips above.
 
