@@ -53,6 +53,9 @@ STANCE_SPEED_MPS = 0.3
 # when it tilts less than this (degrees): more is a fit to too few points.
 FLOOR_SPREAD_M = 0.3
 FLOOR_TILT_MAX_DEG = 3.0
+# Slow toes this far above the lowest are on something else (a step, a
+# platform: one clip climbs 46 cm), not on the floor (m).
+FLOOR_LEVEL_BAND_M = 0.08
 
 
 def subject_of(path):
@@ -139,11 +142,14 @@ def _floor(Pa, Pb, toe_sole):
     fitted to the slow toe points' soles where they spread (a standard deviation
     of :data:`FLOOR_SPREAD_M`; along one line of steps, only the slope along it)
     and it tilts less than :data:`FLOOR_TILT_MAX_DEG`; else the floor is level at
-    their median height (at the lowest toe when no toe is slow).
+    their median height (at the lowest toe when no toe is slow).  Only the toes
+    within :data:`FLOOR_LEVEL_BAND_M` of the lowest slow one count.
     """
     pts = np.concatenate([Pa[:, _P[p]][np.linalg.norm(Pb[:, _P[p]] - Pa[:, _P[p]], axis=-1) * CMU_FPS
                                        < STANCE_SPEED_MPS] for p in ("toe.L", "toe.R")])
     pts = pts - np.array([0.0, 0.0, toe_sole])
+    # the floor is the lowest level the toes rest on, not a step or a platform
+    pts = pts[pts[:, 2] < pts[:, 2].min() + FLOOR_LEVEL_BAND_M] if len(pts) else pts
     if len(pts) < 3:
         pts = np.concatenate([Pa[:, _P["toe.L"]], Pa[:, _P["toe.R"]]]) - np.array([0.0, 0.0, toe_sole])
         return np.eye(3), float(pts[:, 2].min())
