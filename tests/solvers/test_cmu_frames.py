@@ -106,3 +106,20 @@ def test_a_tilted_floor_is_levelled():
     assert abs(tilted.meta["floor_tilt_deg"] - 1.0) < abs(level.meta["floor_tilt_deg"]) + 0.2
     toes = [names.POINT_INDEX[p] for p in ("toe.L", "toe.R")]
     assert np.abs(tilted.points[0::2][:, toes, 2] - level.points[0::2][:, toes, 2]).max() < 0.01
+
+
+def test_a_platform_is_not_the_floor():
+    """Moments spent on a platform 40 cm up leave the floor where the other moments stand."""
+    joints, data, _ = _clip()
+    n = len(data)
+    at = np.array([int(n * (0.15 + 0.1 * k)) for k in range(8)])
+    Pa, Pb = bvh_points(joints, data[at])[0], bvh_points(joints, data[at + 1])[0]
+    level = cmu_frames._moment_motion("002/02_01.bvh", Pa, Pb)
+    up = np.zeros(8)
+    up[2:6] = 0.4
+    raised = cmu_frames._moment_motion("002/02_01.bvh", Pa + up[:, None, None] * [0, 0, 1],
+                                       Pb + up[:, None, None] * [0, 0, 1])
+    low = [0, 1, 6, 7]
+    assert np.abs(raised.points[0::2][low] - level.points[0::2][low]).max() < 0.01
+    for p in names.FOOT_CONTACT_POINTS:                                       # no contact up there
+        assert not raised.ground_contacts[p][0::2][2:6].any()
