@@ -17,8 +17,8 @@ Until session 9 the prior was learnt from the DeepMimic clips that pybullet's
 wheel ships (``pybullet_data/data/motions``, retargeted motion capture,
 xbpeng/DeepMimic, MIT licence; the benchmarks' walk, run and jump left out):
 ``--sources deepmimic`` still builds it, ``both`` pools the two.  The CMU one is
-better on recorded people (the CMU jumps, the OpenSim walk, six of ten CMU
-clips that are not in ``../shared`` and their median) and worse on the
+better on recorded people (the CMU jumps, the OpenSim walk, 10 of 17 CMU
+clips that are not in ``../shared``, and their mean and median) and worse on the
 DeepMimic humanoid's clips, whose skeleton is a simplified one
 (``docs/design/keyframes.md``, "Session 9").
 

@@ -27,7 +27,7 @@ import numpy as np
 from .. import names
 from ..skeleton import default_sole_heights, standing_height
 from .evaldata import CMU_UNIT_M, BvhError, _handedness_fix, bvh_points, parse_bvh_text
-from .motions import Motion, measured_lengths
+from .motions import Motion, measured_lengths, symmetric_lengths
 
 __all__ = ["subject_of", "frames_points", "load_samples", "load_moments", "EXCLUDED_SUBJECTS"]
 
@@ -189,10 +189,7 @@ def _moment_motion(path, Pa, Pb):
     """
     both, mirrored = _handedness_fix(np.concatenate([Pa, Pb]))
     lengths = measured_lengths(both[:len(Pa)]).mean(axis=0)
-    sym = lengths.copy()
-    for a, b in names.SYMMETRIC_PAIRS:
-        sym[names.BONE_INDEX[a]] = sym[names.BONE_INDEX[b]] = 0.5 * (lengths[names.BONE_INDEX[a]]
-                                                                   + lengths[names.BONE_INDEX[b]])
+    sym = symmetric_lengths(lengths)
     sole = default_sole_heights(standing_height(sym, default_sole_heights(1.75)["ankle"]))
     R, h = _floor(both[:len(Pa)], both[len(Pa):], sole["toe"])
     both = both @ R.T - np.array([0.0, 0.0, h])

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from .. import names
 from ..skeleton import default_sole_heights, standing_height
-from .motions import Motion, contact_intervals, measured_lengths
+from .motions import Motion, contact_intervals, measured_lengths, symmetric_lengths
 
 __all__ = ["load_bvh", "bvh_points", "parse_bvh_text", "load_deepmimic", "detect_ground_contacts", "y_up_to_z_up", "resample_points",
            "CMU_UNIT_M", "BvhError"]
@@ -187,10 +187,7 @@ def _finish(name, fps, points, sole, mass_kg, meta, fps_out, detect, tips=None):
     points, shift, tips = _level_floor(points, sole, fps, tips)
     contacts = detect_ground_contacts(points, fps, sole, tips, **(detect or {}))
     lengths = measured_lengths(points).mean(axis=0)
-    sym = lengths.copy()
-    for a, b in names.SYMMETRIC_PAIRS:
-        sym[names.BONE_INDEX[a]] = sym[names.BONE_INDEX[b]] = 0.5 * (lengths[names.BONE_INDEX[a]]
-                                                                   + lengths[names.BONE_INDEX[b]])
+    sym = symmetric_lengths(lengths)
     height = standing_height(sym, sole["ankle"])
     meta = dict(meta, floor_shift_m=shift, mirrored=mirrored)
     return Motion(name, float(fps), points, None, lengths, sole, contacts, float(mass_kg), float(height), 1, meta)

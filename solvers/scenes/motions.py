@@ -212,11 +212,7 @@ class Motion:
 
     def symmetric_lengths(self):
         """``lengths`` with each left/right pair replaced by its mean, ndarray (17,)."""
-        L = self.lengths.copy()
-        for a, b in names.SYMMETRIC_PAIRS:
-            m = 0.5 * (L[_B[a]] + L[_B[b]])
-            L[_B[a]] = L[_B[b]] = m
-        return L
+        return symmetric_lengths(self.lengths)
 
     def rigidified(self):
         """Return this motion made exactly representable by the skeleton model.
@@ -239,6 +235,15 @@ class Motion:
         meta = dict(self.meta, rigidified=True)
         return replace(self, points=P, q=q, lengths=L, meta=meta,
                        ground_contacts={k: v.copy() for k, v in self.ground_contacts.items()})
+
+
+def symmetric_lengths(lengths):
+    """Bone lengths (17,) with each left/right pair replaced by its mean (a copy)."""
+    L = np.array(lengths, float)
+    for a, b in names.SYMMETRIC_PAIRS:
+        m = 0.5 * (L[_B[a]] + L[_B[b]])
+        L[_B[a]] = L[_B[b]] = m
+    return L
 
 
 def measured_lengths(points):

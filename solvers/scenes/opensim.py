@@ -995,7 +995,7 @@ def _build_motion(name, markers, P_lab, grf, mass_kg, height_m, fps, time_range,
     from scipy.interpolate import CubicSpline
 
     from ..skeleton import standing_height
-    from .motions import Motion, measured_lengths
+    from .motions import Motion, measured_lengths, symmetric_lengths
 
     t_mark = markers.times
     lo = max(t_mark[0], grf.times[0])
@@ -1029,10 +1029,7 @@ def _build_motion(name, markers, P_lab, grf, mass_kg, height_m, fps, time_range,
         plates[side]["cop"] = plates[side]["cop"] + shift
     shift[:, 2] = -grf.ground_height_m
     lengths = measured_lengths(P).mean(axis=0)
-    sym = lengths.copy()
-    for a, b in names.SYMMETRIC_PAIRS:
-        sym[names.BONE_INDEX[a]] = sym[names.BONE_INDEX[b]] = 0.5 * (lengths[names.BONE_INDEX[a]]
-                                                                   + lengths[names.BONE_INDEX[b]])
+    sym = symmetric_lengths(lengths)
     model_height = standing_height(sym, sole["ankle"])
     mom, sources = _map_moments(moments, moment_map, times)
     ref = OpenSimReference(times_s=times, grf=plates, moments=mom, moment_sources=sources,
