@@ -13,7 +13,9 @@ Every term is a residual divided by a standard deviation, so the energy is
 ``E_d``  bone directions: the hinted sign of the depth change ``dZ`` from a
          bone's parent to its child, or ``|dZ| <= parallel_m`` for
          "parallel", as one-sided (hinge) penalties stiff enough to act as
-         constraints (1 mm of violation costs as much as a pixel);
+         constraints (1 mm of violation costs as much as a pixel); a hinted
+         sign keeps ``|dZ|`` beyond ``hint_margin`` (the "parallel" width:
+         the three codes partition ``dZ``);
 priors   weak anthropometric priors on the bone proportions and the sole
          heights, the stated height, and for an unknown camera the focal
          length and the camera's tilt and roll; they only decide what the
@@ -73,6 +75,12 @@ class Weights:
     distance: float = 5e-3           # distance contact (m)
     hint: float = 1e-3               # violation of a bone-direction hint (m)
     parallel_m: float = 0.02         # a "parallel" bone's ends differ in depth by less than this (m)
+    # A bone hinted "parent_closer" or "child_closer" is not "parallel": its
+    # ends differ in depth by more than this (m).  Without it the pose prior
+    # and the noise lay a bone the images barely foreshorten (6 cm of depth
+    # over a 30 cm humerus is 6 mm in the image) flat on the hinge at dZ = 0
+    # (docs/design/keyframes.md, "Session 10: hinted bones kept off the hinge").
+    hint_margin: float = 0.02
     length_prior: float = 0.15       # bone proportions vs anthropometry (log)
     length_prior_sign_free: float = 0.05  # the same in step 1, where the images say least
     height: float = 0.01             # stated standing height (m)
@@ -223,7 +231,9 @@ class Energy:
         d = X[:, ch] - X[:, pa]                                                # (K, 17, 3)
         dz = np.einsum("ka,kba->kb", R[:, 2], d)
         far, near = self._far, self._near
-        viol = np.where(far, -dz, np.where(near, dz, np.where(self._parallel, np.abs(dz) - w.parallel_m, -1.0)))
+        mg = w.hint_margin
+        viol = np.where(far, mg - dz, np.where(near, dz + mg,
+                                                np.where(self._parallel, np.abs(dz) - w.parallel_m, -1.0)))
         active = (viol > 0) & self._hinted
         r[:, self.rows_hint] = np.where(active, viol, 0.0) / w.hint
         if jac:

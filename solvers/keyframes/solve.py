@@ -40,6 +40,7 @@ IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
 # docs/design/keyframes.md, "A pose prior learnt from motion data").  20 steps
 # gained 0.26 cm more but cost 0.03 s, past the 0.3 s target.
 FOCAL_HELD_ITERATIONS = 10
+MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those with their signs only
 FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
@@ -344,7 +345,14 @@ def _solve(problem, weights, log, f_start=None):
     q0 = initial_q(Xw)
     prior = pose_prior(problem.annotation_sigma_px, problem.pose_prior)
     focal_first = not problem.known_focal and prior is not None and problem.pose_prior != "minimal"
-    q, s3, X3, res = fit_skeleton(energy, q0, shared0, max_iter=FIT_ITERATIONS,
+    # Step 2 first honours the hints' signs only, then their margin off the
+    # hinge (Weights.hint_margin) for a few steps from there: fitted together
+    # the margin trades with an unknown focal length through the perspective
+    # (focal error 9.1 -> 9.8 %), and from the start it sends some captures to
+    # other basins (docs/design/keyframes.md, "Session 10").
+    first = (Energy(problem, cam, dataclasses.replace(w, hint_margin=0.0), s_sigma, log_s0, focal0=f_prior)
+             if w.hint_margin > 0 else energy)
+    q, s3, X3, res = fit_skeleton(first, q0, shared0, max_iter=FIT_ITERATIONS,
                                   pose_prior=pose_prior(problem.annotation_sigma_px, "minimal")
                                   if focal_first else prior,
                                   backtrack=FIT_BACKTRACK)
@@ -353,6 +361,10 @@ def _solve(problem, weights, log, f_start=None):
         lo, up = held_focal_bounds(energy, s3)
         q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=FOCAL_HELD_ITERATIONS, shared_lower=lo,
                                       shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
+        iterations += res.iterations
+    elif first is not energy:
+        q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=MARGIN_ITERATIONS, pose_prior=prior,
+                                      backtrack=FIT_BACKTRACK)
         iterations += res.iterations
     focal_rounds = None
     if search_focal:
@@ -406,7 +418,7 @@ def _solve(problem, weights, log, f_start=None):
         if rel > SCALE_WARN_REL:
             warnings.append(f"metric scale poorly determined (about ±{100 * rel:.0f} %) by the {scale_source}; "
                             "enter the actor's height_m")
-    warnings += _hint_violations(problem, X3, R3, w.parallel_m, reproj)
+    warnings += _hint_violations(problem, X3, R3, w.parallel_m, reproj, margin=w.hint_margin)
     ambiguous = {int(problem.frames[k]): bones for k, bones in sorted(choice.ambiguous.items())}
     status, message = "converged", ""
     if not np.all(np.isfinite(X3)):
@@ -450,13 +462,14 @@ def _focal_warning(problem, X, R, t, rel):
     return (f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; enter camera.focal_px if it is known")
 
 
-def _hint_violations(problem, X, R, parallel_m, reproj, tol=0.02, at_bound=0.003):
+def _hint_violations(problem, X, R, parallel_m, reproj, tol=0.02, at_bound=0.003, margin=0.0):
     """Warnings for direction hints that contradict the annotation or the other hints.
 
     A hint the solution breaks by more than ``tol`` (m) is reported; so is one
-    the solution keeps only at its bound while the bone's ends land far from
-    their annotations (more than 2 px and 4 times the median image error): the
-    stiff hint then holds by pulling the pose off the images.
+    the solution keeps only at its bound (``margin`` of depth change on the
+    hinted side) while the bone's ends land far from their annotations (more
+    than 2 px and 4 times the median image error): the stiff hint then holds
+    by pulling the pose off the images.
     """
     out = []
     med = float(np.nanmedian(reproj)) if np.isfinite(reproj).any() else 0.0
@@ -472,7 +485,7 @@ def _hint_violations(problem, X, R, parallel_m, reproj, tol=0.02, at_bound=0.003
         if slack < -tol:
             why = (f"the other constraints put its child {abs(dz) * 100:.0f} cm "
                    f"{'nearer' if dz < 0 else 'farther'} than its parent")
-        elif slack < at_bound and off > far_px:
+        elif slack - (margin if code != HINT_PARALLEL else 0.0) < at_bound and off > far_px:
             why = f"keeping it pulls the bone's ends {off:.1f} px off their annotations"
         else:
             continue

@@ -473,3 +473,44 @@ def test_pose_prior_keeps_noise_out_of_the_pose():
             e.append(np.linalg.norm(sol.points - G, axis=-1).mean())
         err[sigma] = float(np.mean(e))
     assert err[None] < 0.85 * err[0.0]
+
+
+def test_hinted_bones_are_kept_off_the_hinge():
+    """A bone hinted "parent_closer" / "child_closer" is not "parallel": with 2 px of
+    noise the solve lays some such bones flat at dZ = 0 when the hint only gives the
+    sign, and keeps every one at least ``hint_margin`` deep with the default weights,
+    closer to the truth."""
+    m = scenes.procedural_walk(seed=3)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    ends = np.array([(P[a], P[b]) for a, b in names.BONE_ENDS.values()])
+    flat, err = {}, {}
+    for margin in (0.0, Weights().hint_margin):
+        e, f = [], []
+        for seed in range(3):
+            doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=seed,
+                                             extrinsics="static", known_focal=True)
+            pb = build_problem(parse_capture(doc))
+            sol = solve_problem(pb, weights=Weights(hint_margin=margin))
+            dz = np.einsum("ka,kba->kb", pb.R[:, 2], sol.points[:, ends[:, 1]] - sol.points[:, ends[:, 0]])
+            hinted = (pb.hints == HINT_CHILD_FARTHER) | (pb.hints == HINT_CHILD_NEARER)
+            f.append(float(np.abs(dz[hinted]).min()))
+            G = truth.points[[truth.index(fr) for fr in pb.frames]]
+            e.append(np.linalg.norm(sol.points - G, axis=-1).mean())
+        flat[margin], err[margin] = min(f), float(np.mean(e))
+    assert Weights().hint_margin == Weights().parallel_m == 0.02
+    assert flat[0.0] < 0.005
+    assert flat[0.02] > 0.0195
+    assert err[0.02] < err[0.0]
+
+
+def test_unknown_focal_length_is_fitted_without_the_hint_margin():
+    """The margin trades with the focal length through the perspective, so the focal
+    length comes from the steps that use the hints' signs only (then it is held)."""
+    m = scenes.procedural_walk(seed=3)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    doc, _ = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="none", known_focal=False)
+    pb = build_problem(parse_capture(doc))
+    a = solve_problem(pb)
+    b = solve_problem(pb, weights=Weights(hint_margin=0.0))
+    assert a.focal[0] == b.focal[0]
+    assert not np.allclose(a.points, b.points, atol=1e-3)
