@@ -211,7 +211,9 @@ class Settings:
         A key pose may put a contact sole this far from the floor; farther is
         ``contact_off_floor``.
     max_contact_shift_m : float
-        Key poses may disagree this much on a stationary contact's location.
+        Key poses may disagree this much on a stationary contact's location;
+        refitted or solved ones (``key_poses`` "refit" / "soft") by
+        ``key_depth_sigma_m`` more.
     max_flight_s : float
         Longest time without any contact (a 1 s flight needs the centre of
         mass to rise 1.2 m).
@@ -777,6 +779,12 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
             continue
         by_kind[c.kind].setdefault(tuple(c.points), []).append((s, e))
     ground, fixed, distance = [], [], []
+    # Estimated key poses are refitted (or solved) with the motion, each within
+    # about its depth width of where the keyframe stage put it, so two of them
+    # may disagree by that much more on a foot's place and still meet there.
+    shift_tol = settings.max_contact_shift_m
+    if settings.key_poses in ("refit", "soft"):
+        shift_tol += settings.key_depth_sigma_m
     for (point,), ranges in by_kind["ground"].items():
         h = sole["ankle" if point.startswith("ankle") else "toe"]
         for s, e in _merge_runs(ranges):
@@ -795,7 +803,7 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                         f"check the contact's frames or re-solve that keyframe with the contact")
                 xy = pts[:, :2].mean(axis=0)
                 spread = float(np.max(np.linalg.norm(pts[:, :2] - xy, axis=1))) * 2
-                if spread > settings.max_contact_shift_m:
+                if spread > shift_tol:
                     raise ProblemError(
                         "contact_moves",
                         f"ground contact {point} frames {s}..{e}: the key poses at frames "
@@ -811,7 +819,7 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                 pts = P_key[ks, _P[point]]
                 target = pts.mean(axis=0)
                 spread = float(np.max(np.linalg.norm(pts - target, axis=1))) * 2
-                if spread > settings.max_contact_shift_m:
+                if spread > shift_tol:
                     raise ProblemError(
                         "contact_moves",
                         f"fixed contact {point} frames {s}..{e}: the key poses put it {spread * 100:.1f} cm "

@@ -341,6 +341,43 @@ def test_moving_stationary_contact_is_refused():
     assert "ankle.L" in a.diagnostics["message"] and "apart" in a.diagnostics["message"]
 
 
+def test_refitted_key_poses_may_disagree_more_on_a_contact_than_held_ones():
+    """Held key poses must agree on a stationary foot to ``max_contact_shift_m``;
+    refitted ones move by about their depth width with the motion, so 6 cm apart is
+    still one footprint for them, and 9 cm is not."""
+    from types import SimpleNamespace
+
+    from solvers.interpolation.problem import ProblemError, Settings, _contacts
+    from solvers.scenes import procedural_walk
+    m = procedural_walk(seed=0)
+    on = np.flatnonzero(m.ground_contacts["ankle.L"])
+    ka = int(on[0])
+    kb = ka
+    while kb + 1 < m.n_frames and m.ground_contacts["ankle.L"][kb + 1]:
+        kb += 1          # the end of the heel's first phase
+    assert kb - ka >= 5
+    sole = m.sole_heights
+    actor = SimpleNamespace(contacts=[SimpleNamespace(kind="ground", points=("ankle.L",), start=ka + 1,
+                                                      end=kb + 1)])
+
+    def contacts(shift_m, key_poses):
+        q = m.q[[ka, kb]].copy()
+        q[1, 0] += shift_m          # the second key pose's root moved along x
+        settings = Settings(key_poses=key_poses)
+        return _contacts(actor, np.arange(1, m.n_frames + 1), np.array([ka + 1, kb + 1]), q, m.lengths,
+                         sole, settings, [])
+
+    assert contacts(0.0, "hard")[0][0].target is not None
+    for key_poses, ok in (("hard", False), ("refit", True), ("soft", True)):
+        if ok:
+            contacts(0.06, key_poses)
+        else:
+            with pytest.raises(ProblemError, match="apart"):
+                contacts(0.06, key_poses)
+    with pytest.raises(ProblemError, match="apart"):
+        contacts(0.09, "refit")
+
+
 def test_a_solve_that_stops_early_is_not_success():
     doc, capture, truth, kr = make_scene()
     result, log = solve(capture, kr, max_iter=2)
