@@ -33,6 +33,9 @@ Figures, per setting:
 * ``time s``: wall time of the solve (median over the seeds);
 * ``warn``: number of diagnostics warnings.
 
+``--given-soles`` writes the recordings' heel and ball heights into the capture
+(``sole_heights_m``), as a user who knows what the actor wears would.
+
 ``--moments DIR`` measures on other recordings instead: CMU clips that are not in
 ``../shared``, each sampled at 8 moments (15, 25, ..., 85 % of the clip, two
 consecutive frames each; ``solvers.scenes.cmu_frames``), the moments as the 8
@@ -108,11 +111,12 @@ def similarity_align(A, B):
     return s * (B - mb) @ R.T + ma
 
 
-def run_one(motion, azimuth, camera_kind, noise, K, seed):
+def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
     cam = scenes.static_camera(motion, WIDTH, HEIGHT, azimuth_deg=azimuth)
     known = camera_kind == "known"
     doc, gt = scenes.make_capture(motion, cam, keyframes=K, noise_px=noise, seed=seed,
-                                  extrinsics="static" if known else "none", known_focal=known)
+                                  extrinsics="static" if known else "none", known_focal=known,
+                                  known_soles=given_soles)
     problem = build_problem(parse_capture(doc))
     t0 = time.perf_counter()
     sol = solve_problem(problem)
@@ -147,6 +151,9 @@ def main():
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--sigma", type=float, nargs="*", default=None)
     parser.add_argument("--keyframes", type=int, nargs="*", default=None)
+    parser.add_argument("--given-soles", action="store_true",
+                        help="give the solve the recordings' sole heights (sole_heights_m), as a user "
+                             "who knows the footwear would")
     parser.add_argument("--moments", type=Path, default=None,
                         help="measure on the CMU clips' moments in this directory (clips_*.txt, offsets_*.txt)")
     args = parser.parse_args()
@@ -175,7 +182,7 @@ def main():
             for sigma in sigmas:
                 for K in Ks:
                     seeds = range(args.seeds) if sigma > 0 else range(1)
-                    rs = [run_one(m, az, kind, sigma, K, s) for s in seeds]
+                    rs = [run_one(m, az, kind, sigma, K, s, args.given_soles) for s in seeds]
                     row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
                     row["time"] = float(np.median([r["time"] for r in rs]))
                     row.update(motion=name, camera=kind, sigma=sigma, K=K)

@@ -135,7 +135,8 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
         else:
             item["point"] = c.point
         contacts.append(item)
-    return {
+    soles = {k: float(v) for k, v in (("ankle", actor.heel_height_m), ("toe", actor.ball_height_m)) if v > 0}
+    doc = {
         "name": actor.name,
         "mass_kg": float(actor.mass_kg),
         "height_m": float(actor.height_m) if actor.height_m > 0 else None,
@@ -147,6 +148,9 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
         "annotation_sigma_px": float(actor.annotation_sigma_px),
         "pose_prior": actor.pose_prior,
     }
+    if soles:
+        doc["sole_heights_m"] = soles
+    return doc
 
 
 def _export_observations(clip, obj, keyframes, lens, frame_start, frame_end, actor_name):
@@ -293,6 +297,9 @@ def _write_actor_properties(clip, actor):
     sigma = actor.get("annotation_sigma_px")
     prop.annotation_sigma_px = 2.0 if sigma is None else float(sigma)
     prop.pose_prior = actor.get("pose_prior") or "learnt"
+    soles = actor.get("sole_heights_m") or {}
+    prop.heel_height_m = float(soles.get("ankle") or 0.0)
+    prop.ball_height_m = float(soles.get("toe") or 0.0)
     prop.keyframes.clear()
     hints = actor.get("bone_directions") or {}
     for frame in sorted(set(actor.get("keyframes") or []) | {int(f) for f in hints}):

@@ -129,6 +129,8 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         col.prop(actor, "height_m")
         col.prop(actor, "annotation_sigma_px")
         col.prop(actor, "pose_prior")
+        col.prop(actor, "heel_height_m")
+        col.prop(actor, "ball_height_m")
         col.prop(actor, "color")
 
 

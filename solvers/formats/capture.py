@@ -205,6 +205,11 @@ class Actor(ValueEquality):
         athletic motion, a prior learnt from recorded motion) or ``"minimal"``
         (unusual poses: only the head, neck, spine and thigh twist are pulled
         to rest); None: ``"learnt"``.
+    sole_heights_m : dict or None
+        ``{"ankle": m, "toe": m}`` (either key may be absent): the heel's height
+        below the ankle point and the ball of the foot's below the toe point as
+        the actor stands in the clip, footwear included, when known; None: the
+        solvers estimate them from an anthropometric default.
     """
 
     name: str
@@ -218,6 +223,7 @@ class Actor(ValueEquality):
     extra: dict = dc_field(default_factory=dict)
     annotation_sigma_px: float | None = None
     pose_prior: str | None = None
+    sole_heights_m: dict | None = None
 
     @property
     def frames(self):

@@ -86,6 +86,8 @@ def _actor_to_dict(a):
         known["annotation_sigma_px"] = float(a.annotation_sigma_px)
     if a.pose_prior is not None:
         known["pose_prior"] = str(a.pose_prior)
+    if a.sole_heights_m:
+        known["sole_heights_m"] = {k: float(v) for k, v in a.sole_heights_m.items()}
     return _merge(known, a.extra)
 
 

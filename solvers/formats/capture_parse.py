@@ -23,7 +23,10 @@ _TOP = ("format", "video", "camera", "actors")
 _VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end")
 _ACTOR = ("name", "mass_kg", "height_m", "keyframes", "observations", "bone_directions",
           "contacts", "track_points", "annotation_sigma_px",
-          "pose_prior")
+          "pose_prior", "sole_heights_m")
+SOLE_KEYS = ("ankle", "toe")
+# a heel this high is a stilt, not a shoe: a unit mistake (centimetres)
+MAX_SOLE_HEIGHT_M = 0.4
 POSE_PRIORS = ("learnt", "minimal")
 _FORMATS = {"videomocap.capture/1": "capture", "videomocap.result/1": "result"}
 
@@ -210,8 +213,28 @@ def _parse_actor(value, path, video):
     if prior is not None and prior not in POSE_PRIORS:
         raise DocumentError(field(path, "pose_prior"),
                             f"expected one of {', '.join(map(show, POSE_PRIORS))}, got {show(prior)}")
+    soles = _parse_sole_heights(obj.get("sole_heights_m"), field(path, "sole_heights_m"))
     return Actor(name, mass, height, keyframes, obs, dirs, contacts, track, extra_fields(obj, _ACTOR),
-                 annotation_sigma_px=sigma, pose_prior=prior)
+                 annotation_sigma_px=sigma, pose_prior=prior, sole_heights_m=soles)
+
+
+def _parse_sole_heights(value, path):
+    if value is None:
+        return None
+    obj = get_object(value, path)
+    unknown = sorted(set(obj) - set(SOLE_KEYS))
+    if unknown:
+        raise DocumentError(path, f"unknown key {show(unknown[0])}; expected {' and/or '.join(map(show, SOLE_KEYS))}")
+    out = {}
+    for k in SOLE_KEYS:
+        if obj.get(k) is None:
+            continue
+        h = get_number(obj[k], field(path, k))
+        if not 0.0 < h <= MAX_SOLE_HEIGHT_M:
+            raise DocumentError(field(path, k), f"expected a height in metres above 0 and at most "
+                                f"{MAX_SOLE_HEIGHT_M:g}, got {show(h)}")
+        out[k] = float(h)
+    return out or None
 
 
 def parse_capture(doc, base_dir="."):

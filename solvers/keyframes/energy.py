@@ -85,6 +85,7 @@ class Weights:
     length_prior_sign_free: float = 0.05  # the same in step 1, where the images say least
     height: float = 0.01             # stated standing height (m)
     sole: float = 0.015             # sole heights vs anthropometry (m)
+    sole_given: float = 0.005       # sole heights vs the actor's given ones (m): a shoe's sole flexes
     focal_prior: float = 1.0         # log focal length vs its first guess
     roll_prior_deg: float = 10.0     # unknown static camera: roll about its axis
     tilt_prior_deg: float = 60.0     # unknown static camera: tilt
@@ -132,6 +133,10 @@ class Energy:
         self.log_scale0 = float(log_scale0)
         self.focal0 = focal0
         self.obs_w = np.sqrt(problem.weight) / weights.pixel                  # (K, 18), 0 unobserved
+        # soles the user gave (footwear) are held near their values, not the
+        # anthropometric default's
+        self._sole_given = np.isfinite(problem.sole_heights)
+        self._sole_sigma = np.where(self._sole_given, weights.sole_given, weights.sole)
         self.uv = np.nan_to_num(problem.uv)
         self.hint = problem.hints.astype(int)                                  # (K, 17)
         sole = np.full((K, 4), -1)
@@ -291,9 +296,10 @@ class Energy:
         scale = np.exp(logs)
         loglen = shared[L.lengths]
         soles = shared[L.soles]
-        sd = scale * SOLE_DEFAULT
+        given = self._sole_given
+        sd = np.where(given, self.p.sole_heights, scale * SOLE_DEFAULT)
         r = [(loglen - logs - _LOG_DEFAULT_LENGTHS) / w.length_prior,
-             (soles - sd) / w.sole,
+             (soles - sd) / self._sole_sigma,
              [(logs - self.log_scale0) / self.scale_sigma]]
         if self.p.height_m is not None:
             glen = np.exp(loglen)
@@ -314,8 +320,7 @@ class Energy:
             self._prior_jac = self._prior_jacobian_template(len(r))
         J = self._prior_jac.copy()
         row = N_GROUPS
-        J[row, L.scale] = -sd[0] / w.sole
-        J[row + 1, L.scale] = -sd[1] / w.sole
+        J[row:row + 2, L.scale] = np.where(given, 0.0, -sd / self._sole_sigma)
         if self.p.height_m is not None:
             J[row + 3, L.lengths.start + _HEIGHT_GROUPS] = glen[HEIGHT_GROUPS] / w.height
         return r, J
@@ -329,7 +334,7 @@ class Energy:
         J[g, L.scale] = -1.0 / w.length_prior
         row = N_GROUPS
         for i in range(2):
-            J[row + i, L.soles.start + i] = 1.0 / w.sole
+            J[row + i, L.soles.start + i] = 1.0 / self._sole_sigma[i]
         row += 2
         J[row, L.scale] = 1.0 / self.scale_sigma
         row += 1

@@ -117,6 +117,9 @@ class KeyframeProblem:
         ``annotation_sigma_px``, default :data:`DEFAULT_ANNOTATION_SIGMA_PX`).
     pose_prior : str
         ``"learnt"`` or ``"minimal"`` (the actor's ``pose_prior``, default ``"learnt"``).
+    sole_heights : ndarray, shape (2,)
+        The actor's given heel and ball sole heights (m; ``sole_heights_m``),
+        NaN where not given.
     """
 
     frames: np.ndarray
@@ -137,6 +140,7 @@ class KeyframeProblem:
     warnings: list = field(default_factory=list)
     annotation_sigma_px: float = 2.0
     pose_prior: str = "learnt"
+    sole_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
 
     @property
     def K(self):
@@ -304,4 +308,5 @@ def build_problem(capture, actor_index=0):
         moving=moving, warnings=warnings,
         annotation_sigma_px=(DEFAULT_ANNOTATION_SIGMA_PX if actor.annotation_sigma_px is None
                              else float(actor.annotation_sigma_px)),
-        pose_prior=actor.pose_prior or "learnt")
+        pose_prior=actor.pose_prior or "learnt",
+        sole_heights=np.array([(actor.sole_heights_m or {}).get(k, np.nan) for k in ("ankle", "toe")], float))

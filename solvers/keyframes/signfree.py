@@ -236,11 +236,13 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
         g[iS] += rs / scale_sigma
         if height is not None:
             Lg = np.exp(logL)
-            heel = np.exp(logs) * SOLE_DEFAULT[0]
+            given = np.isfinite(problem.sole_heights[0])
+            heel = problem.sole_heights[0] if given else np.exp(logs) * SOLE_DEFAULT[0]
             rh = (np.sum(Lg[hg]) + heel - height) / w.height
             total += 0.5 * rh * rh
             g[iL[hg]] += rh * Lg[hg] / w.height
-            g[iS] += rh * heel / w.height
+            if not given:
+                g[iS] += rh * heel / w.height
         return total, g
 
     # keep the line search among sensible depths and lengths

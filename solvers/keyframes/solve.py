@@ -321,7 +321,8 @@ def _solve(problem, weights, log, f_start=None):
     progress(0.15, "keyframes: depth signs")
     for rnd in range(2):
         L17 = sf.group_lengths[BONE_GROUP]
-        soles0 = np.exp(sf.log_scale) * _SOLE_DEFAULT
+        soles0 = np.where(np.isfinite(problem.sole_heights), problem.sole_heights,
+                          np.exp(sf.log_scale) * _SOLE_DEFAULT)
         choice, Xw, cam_params, ground_info = _initial_poses(
             problem, w, rays, sf.root_depth, L17, soles0, float(np.mean(f_init)), cam,
             previous=None if rnd == 0 else choice.signs)

@@ -199,7 +199,8 @@ def _track_point_list(track_points):
 def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, track_points=None,
                  known_focal=True, extrinsics="known", seed=0, video_path=None,
                  bone_direction_fraction=1.0, parallel_threshold_m=0.02, drop_hidden=False,
-                 track_noise_px=None, known_height=True, actor_name="athlete", declare_noise=False):
+                 track_noise_px=None, known_height=True, actor_name="athlete", declare_noise=False,
+                 known_soles=False):
     """Annotate a motion seen by a camera as a user would, and keep the ground truth.
 
     Parameters
@@ -245,6 +246,9 @@ def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, tr
     declare_noise : bool
         Write ``noise_px`` as the actor's ``annotation_sigma_px`` (how precise
         the annotations are); False leaves the solvers' default (2 px).
+    known_soles : bool
+        Write the motion's sole heights as the actor's ``sole_heights_m`` (a
+        user who knows the footwear); False leaves them to the solvers.
 
     Returns
     -------
@@ -325,6 +329,8 @@ def make_capture(motion, camera, keyframes=None, noise_px=0.0, occlusion=0.0, tr
              "track_points": _track_point_list(track_points)}
     if declare_noise:
         actor["annotation_sigma_px"] = float(noise_px)
+    if known_soles:
+        actor["sole_heights_m"] = {k: float(v) for k, v in motion.sole_heights.items()}
     capture = {"format": CAPTURE_FORMAT, "video": video,
                "camera": _camera_doc(camera, frames, bool(known_focal), extrinsics),
                "actors": [actor]}

@@ -607,6 +607,7 @@ def test_export_covers_every_annotation_and_the_solvers_read_it(clip, gen, tmp_p
     assert (athlete["name"], athlete["mass_kg"], athlete["height_m"]) == ("athlete", 72.5, 1.75)
     assert athlete["annotation_sigma_px"] == 2.0  # the default: points clicked by hand
     assert athlete["pose_prior"] == "learnt"  # the default: everyday and athletic motion
+    assert "sole_heights_m" not in athlete  # the default: the solvers estimate the soles
     assert athlete["keyframes"] == [1, 30, 74] and coach["keyframes"] == [5, 60]
     assert athlete["bone_directions"] == {"30": {"femur.L": "child_closer",
                                                  "pelvis.L": "parallel"}}

@@ -129,6 +129,30 @@ def test_pose_prior_is_optional_and_round_trips():
     assert capture_to_dict(parse_capture(d))["actors"][0]["pose_prior"] == "minimal"
 
 
+def test_sole_heights_are_optional_and_round_trip():
+    d = example_capture_doc()
+    assert parse_capture(d).actors[0].sole_heights_m is None
+    assert "sole_heights_m" not in capture_to_dict(parse_capture(d))["actors"][0]
+    actor(d)["sole_heights_m"] = {"ankle": 0.13}
+    assert parse_capture(d).actors[0].sole_heights_m == {"ankle": 0.13}
+    actor(d)["sole_heights_m"] = {"ankle": 0.13, "toe": 0.02}
+    assert capture_to_dict(parse_capture(d))["actors"][0]["sole_heights_m"] == {"ankle": 0.13, "toe": 0.02}
+
+
+@pytest.mark.parametrize("value,path,fragment", [
+    ({"heel": 0.1}, "actors[0].sole_heights_m", "unknown key \"heel\""),
+    ({"ankle": 0.0}, "actors[0].sole_heights_m.ankle", "above 0"),
+    ({"toe": 12.0}, "actors[0].sole_heights_m.toe", "at most 0.4"),
+    ({"ankle": "7 cm"}, "actors[0].sole_heights_m.ankle", "number"),
+    ([0.07, 0.02], "actors[0].sole_heights_m", "object"),
+])
+def test_bad_sole_heights_name_the_field(value, path, fragment):
+    d = example_capture_doc()
+    actor(d)["sole_heights_m"] = value
+    e = error_of(d)
+    assert e.path == path and fragment in str(e)
+
+
 def test_unknown_fields_are_kept_for_forward_compatibility():
     d = example_capture_doc()
     d["made_by"] = "videomocap 1.2"

@@ -514,3 +514,28 @@ def test_unknown_focal_length_is_fitted_without_the_hint_margin():
     b = solve_problem(pb, weights=Weights(hint_margin=0.0))
     assert a.focal[0] == b.focal[0]
     assert not np.allclose(a.points, b.points, atol=1e-3)
+
+
+def test_given_sole_heights_place_an_actor_in_platform_shoes():
+    """Platform soles lift the feet 6 cm: left to the anthropometric default, the
+    contacts put the body 20 cm off along the rays; given (``sole_heights_m``, as a
+    user who knows the footwear), the solve keeps them and the poses."""
+    import dataclasses
+    m = scenes.procedural_walk(seed=3)
+    P3 = m.points.copy()
+    P3[..., 2] += 0.06
+    m = dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.06 for k, v in m.sole_heights.items()},
+                            height_m=m.height_m + 0.06)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    err, soles = {}, {}
+    for given in (False, True):
+        doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static",
+                                         known_focal=True, known_soles=given)
+        assert ("sole_heights_m" in doc["actors"][0]) == given
+        pb = build_problem(parse_capture(doc))
+        sol = solve_problem(pb)
+        G = truth.points[[truth.index(f) for f in pb.frames]]
+        err[given] = float(np.linalg.norm(sol.points - G, axis=-1).mean())
+        soles[given] = sol.soles
+    assert err[False] > 0.10 and err[True] < 0.05
+    assert np.abs(soles[True] - [m.sole_heights["ankle"], m.sole_heights["toe"]]).max() < 0.01
