@@ -197,7 +197,9 @@ def main():
             if sel:
                 print(f"  {kind:8s} joint {100 * np.mean([r['joint'] for r in sel]):.2f} cm, "
                       f"bone max {100 * max(r['bone_max'] for r in sel):.2f} cm"
-                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %" if kind == "unknown" else ""))
+                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %" if kind == "unknown" else "")
+                      + (f"; median over the {len(sel)} clips {100 * np.median([r['joint'] for r in sel]):.2f} cm"
+                         if args.moments is not None else ""))
 
 
 if __name__ == "__main__":

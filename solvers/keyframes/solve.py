@@ -41,6 +41,10 @@ IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
 # gained 0.26 cm more but cost 0.03 s, past the 0.3 s target.
 FOCAL_HELD_ITERATIONS = 10
 MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those with their signs only
+# A keyframe whose solved pose misses its annotated points by more than this
+# many times their precision (and MISS_MIN_PX), rms, is reported.
+MISS_FACTOR = 3.0
+MISS_MIN_PX = 5.0
 FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
@@ -420,6 +424,7 @@ def _solve(problem, weights, log, f_start=None):
             warnings.append(f"metric scale poorly determined (about ±{100 * rel:.0f} %) by the {scale_source}; "
                             "enter the actor's height_m")
     warnings += _hint_violations(problem, X3, R3, w.parallel_m, reproj, margin=w.hint_margin)
+    warnings += _annotation_misses(problem, reproj)
     ambiguous = {int(problem.frames[k]): bones for k, bones in sorted(choice.ambiguous.items())}
     status, message = "converged", ""
     if not np.all(np.isfinite(X3)):
@@ -461,6 +466,30 @@ def _focal_warning(problem, X, R, t, rel):
     else:
         why = "the poses and contacts constrain the perspective too weakly"
     return (f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; enter camera.focal_px if it is known")
+
+
+def _annotation_misses(problem, reproj):
+    """A warning naming the keyframes whose solved pose misses its annotated points
+    by far more than they were placed to (rms over the points, pixels).
+
+    Such a pose is not a measurement of the actor: a point clicked on the wrong
+    joint, a wrong hint or contact, or a pose the contacts do not support (an
+    actor seated on something the capture does not mark) pulls it off the
+    images.  Measured on the keyframe benchmarks at 2 px: a keyframe's rms is
+    1-4 px when the solve is sound, 10-40 px where it is not.
+    """
+    rms = np.sqrt(np.nanmean(np.where(np.isfinite(reproj), reproj, np.nan) ** 2, axis=1))
+    limit = max(MISS_MIN_PX, MISS_FACTOR * float(problem.annotation_sigma_px))
+    bad = np.flatnonzero(rms > limit)
+    if not len(bad):
+        return []
+    worst = bad[np.argsort(-rms[bad])][:5]
+    where = ", ".join(f"{int(problem.frames[k])} ({rms[k]:.0f} px)" for k in sorted(worst))
+    more = f" and {len(bad) - len(worst)} more" if len(bad) > len(worst) else ""
+    return [f"keyframes {where}{more}: the solved pose misses the annotated points by far more than "
+            f"the {problem.annotation_sigma_px:g} px they were placed to (rms); check those keyframes for a "
+            "point on the wrong joint, a wrong bone direction or contact, or a support the actor rests "
+            "on that no contact marks"]
 
 
 def _hint_violations(problem, X, R, parallel_m, reproj, tol=0.02, at_bound=0.003, margin=0.0):

@@ -539,3 +539,26 @@ def test_given_sole_heights_place_an_actor_in_platform_shoes():
         soles[given] = sol.soles
     assert err[False] > 0.10 and err[True] < 0.05
     assert np.abs(soles[True] - [m.sole_heights["ankle"], m.sole_heights["toe"]]).max() < 0.01
+
+
+def test_a_keyframe_far_off_its_annotations_is_reported():
+    """Two joints clicked on each other's places at one keyframe: no skeleton fits
+    there, and the diagnostics name that keyframe as the worst (its neighbours,
+    tied to it by the stationary feet, may follow)."""
+    m = scenes.procedural_walk(seed=3)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    doc, _ = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static",
+                                 known_focal=True)
+    a = doc["actors"][0]
+    sol = solve_problem(build_problem(parse_capture(doc)))
+    assert not any("misses the annotated points" in w for w in sol.diagnostics["warnings"])
+    k = a["keyframes"][3]
+    obs = {(o["point"], o["frame"]): o for o in a["observations"]}
+    wl, ar = obs[("wrist.L", k)], obs[("ankle.R", k)]
+    wl["uv"], ar["uv"] = ar["uv"], wl["uv"]
+    sol = solve_problem(build_problem(parse_capture(doc)))
+    miss = [w for w in sol.diagnostics["warnings"] if "misses the annotated points" in w]
+    assert len(miss) == 1
+    import re
+    px = {int(f): float(v) for f, v in re.findall(r"(\d+) \((\d+) px\)", miss[0].split(":")[0])}
+    assert k in px and px[k] == max(px.values())
