@@ -92,12 +92,13 @@ def contact_keyframes(motion, fraction=KEYFRAME_FRACTION):
     return sorted(int(k) for k in keys)
 
 
-def build_capture(motion, camera_mode, seed):
+def build_capture(motion, camera_mode, seed, given_soles=False):
     cam = static_camera(motion, width=1280, height=720, azimuth_deg=75.0, height_m=1.2)
     keys = contact_keyframes(motion)
     known = camera_mode == "known"
     capture, truth = make_capture(motion, cam, keyframes=keys, noise_px=NOISE_PX, track_noise_px=NOISE_PX,
-                                  extrinsics="static" if known else "none", known_focal=known, seed=seed)
+                                  extrinsics="static" if known else "none", known_focal=known, seed=seed,
+                                  known_soles=given_soles)
     return capture, truth
 
 
@@ -203,7 +204,7 @@ def oracle_rows(motion):
             "fit_mm": model.meta["model_fit_mm"]}
 
 
-def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None):
+def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_soles=False):
     """Keyframes + physics interpolation, or the reason there is no number.
 
     When only the keyframe stage exists it is still run (its key poses'
@@ -215,7 +216,7 @@ def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None):
 
     if not stages.is_built("keyframes"):
         return {"status": "stage not built yet (keyframes, interpolation)"}
-    capture_doc, truth = build_capture(motion, camera_mode, seed)
+    capture_doc, truth = build_capture(motion, camera_mode, seed, given_soles)
     capture = parse_capture(capture_doc)
     if out_dir:
         from solvers.formats import write_json_atomic
@@ -337,6 +338,9 @@ def main(argv=None):
                    help="static camera with known pose and focal length, or neither (paper §4.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write each capture and result here")
+    p.add_argument("--given-soles", action="store_true",
+                   help="give the solve the subject's sole heights (sole_heights_m): the shod runner's "
+                        "are far above the anthropometric default")
     add_settings_options(p, ("hard", "refit", "soft"), "the interpolation")
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
@@ -363,7 +367,7 @@ def main(argv=None):
               f"{oracle['fit_mm'][1]:.1f} mm max; {oracle['seconds']:.1f} s")
         rows.append((trial, motion, "oracle: true 3D motion (m(a_com-g), ID)", oracle))
         rows.append((trial, motion, "keyframes + physics interpolation",
-                     pipeline_row(motion, args.camera, args.seed, args.out, settings)))
+                     pipeline_row(motion, args.camera, args.seed, args.out, settings, args.given_soles)))
     print_grf_table(rows)
     print_moment_table(rows)
     print("\nTargets (issue 5): vertical GRF RMSE <= 8 % BW on walking; the oracle bounds what a "
