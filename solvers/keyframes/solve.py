@@ -475,10 +475,11 @@ def _annotation_misses(problem, reproj):
     Such a pose is not a measurement of the actor: a point clicked on the wrong
     joint, a wrong hint or contact, or a pose the contacts do not support (an
     actor seated on something the capture does not mark) pulls it off the
-    images.  Measured on the keyframe benchmarks at 2 px: a keyframe's rms is
-    1-4 px when the solve is sound, 10-40 px where it is not.
+    images.  Measured at 2 px (docs/design/keyframes.md, "Session 10"): on the
+    keyframe benchmark no keyframe's rms exceeds 2.7 px; on the held-out clips
+    that are 10-226 cm off, keyframes miss by 6-37 px.
     """
-    rms = np.sqrt(np.nanmean(np.where(np.isfinite(reproj), reproj, np.nan) ** 2, axis=1))
+    rms = np.sqrt(np.nanmean(reproj ** 2, axis=1))     # unannotated points are NaN
     limit = max(MISS_MIN_PX, MISS_FACTOR * float(problem.annotation_sigma_px))
     bad = np.flatnonzero(rms > limit)
     if not len(bad):
