@@ -101,14 +101,16 @@ class VIDEOMOCAP_PG_actor(bpy.types.PropertyGroup):
     heel_height_m: FloatProperty(
         name="Heel Height",
         description="Height of the ankle joint above the floor as the actor stands in the clip, "
-                    "footwear included (about 6-8 cm barefoot or in flat shoes, 12-16 cm in high "
-                    "heels); 0 = estimate it. Ground contacts place the feet by it, so on a camera "
-                    "level with the floor a wrong heel puts the whole body nearer or farther",
+                    "footwear included; 0 = estimate it (7.5 cm for a 1.75 m adult, scaled with the "
+                    "height). Heels and platform soles raise it by most of their height. Ground "
+                    "contacts place the feet by it, so on a camera level with the floor a wrong heel "
+                    "puts the whole body nearer or farther",
         default=0.0, min=0.0, soft_max=0.25, max=0.4, precision=3, unit='LENGTH')
     ball_height_m: FloatProperty(
         name="Ball Height",
         description="Height of the toe point (the ball of the foot) above the floor when it rests "
-                    "on it, footwear included (about 2 cm); 0 = estimate it",
+                    "on it, footwear included; 0 = estimate it (2 cm for a 1.75 m adult, scaled with "
+                    "the height)",
         default=0.0, min=0.0, soft_max=0.1, max=0.4, precision=3, unit='LENGTH')
     keyframes: CollectionProperty(type=VIDEOMOCAP_PG_keyframe)
     active_keyframe_index: IntProperty(default=0)

@@ -41,7 +41,7 @@ from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, default_bone_lengths
 from .problem import (BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL,
                       LENGTH_GROUPS, N_GROUPS)
 
-__all__ = ["Weights", "SharedLayout", "Energy", "DEFAULT_GROUP_LENGTHS", "SOLE_DEFAULT",
+__all__ = ["Weights", "SharedLayout", "Energy", "DEFAULT_GROUP_LENGTHS", "SOLE_DEFAULT", "sole_centre",
            "standing_height_groups", "HEIGHT_GROUPS"]
 
 _P = names.POINT_INDEX
@@ -58,6 +58,13 @@ _FOOT_SOLE = np.array([0 if p.startswith("ankle") else 1 for p in names.FOOT_CON
 _ENDS = np.array([(_P[a], _P[b]) for a, b in names.BONE_ENDS.values()])
 _LOG_DEFAULT_LENGTHS = np.log(DEFAULT_GROUP_LENGTHS)
 _HEIGHT_GROUPS = np.array(HEIGHT_GROUPS)
+
+
+def sole_centre(sole_heights, scale):
+    """Centre (2,) of the heel and ball sole priors (m): the actor's given heights
+    (``KeyframeProblem.sole_heights``, NaN where not given), else the anthropometric
+    default at this length scale."""
+    return np.where(np.isfinite(sole_heights), sole_heights, scale * SOLE_DEFAULT)
 
 
 def standing_height_groups(group_lengths, heel):
@@ -297,7 +304,7 @@ class Energy:
         loglen = shared[L.lengths]
         soles = shared[L.soles]
         given = self._sole_given
-        sd = np.where(given, self.p.sole_heights, scale * SOLE_DEFAULT)
+        sd = sole_centre(self.p.sole_heights, scale)
         r = [(loglen - logs - _LOG_DEFAULT_LENGTHS) / w.length_prior,
              (soles - sd) / self._sole_sigma,
              [(logs - self.log_scale0) / self.scale_sigma]]

@@ -32,7 +32,7 @@ from scipy.special import log_ndtr
 
 from .. import names
 from .density import log_density
-from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, SOLE_DEFAULT
+from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, sole_centre
 from .problem import BONE_GROUP, HINT_PARALLEL, N_GROUPS
 
 __all__ = ["SignFreeResult", "solve_sign_free", "normalized_rays", "PAIRS", "pair_depth_factors"]
@@ -237,7 +237,7 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
         if height is not None:
             Lg = np.exp(logL)
             given = np.isfinite(problem.sole_heights[0])
-            heel = problem.sole_heights[0] if given else np.exp(logs) * SOLE_DEFAULT[0]
+            heel = sole_centre(problem.sole_heights, np.exp(logs))[0]
             rh = (np.sum(Lg[hg]) + heel - height) / w.height
             total += 0.5 * rh * rh
             g[iL[hg]] += rh * Lg[hg] / w.height

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import names
-from ..skeleton.definition import DEFAULT_SOLE_HEIGHTS_M, N_DOFS
+from ..skeleton.definition import N_DOFS
 from ..blas_threads import single_blas_thread
 from .camera import CameraModel, static_rotation
-from .energy import DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, Energy, Weights, standing_height_groups
+from .energy import (DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, SOLE_DEFAULT, Energy, Weights, sole_centre,
+                     standing_height_groups)
 from .fit import fit_skeleton, held_focal_bounds, initial_q, refine_focal
 from .pose_prior import pose_prior
 from .problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NONE, HINT_PARALLEL
@@ -27,9 +28,8 @@ from .world import camera_to_world, fit_ground
 __all__ = ["KeyframeSolution", "solve_problem", "focal_guess", "scale_setup"]
 
 _P = names.POINT_INDEX
-_SOLE_DEFAULT = np.array([DEFAULT_SOLE_HEIGHTS_M["ankle"], DEFAULT_SOLE_HEIGHTS_M["toe"]])
 # standing height of the default proportions with the default heel (m)
-DEFAULT_STANDING_HEIGHT = standing_height_groups(DEFAULT_GROUP_LENGTHS, _SOLE_DEFAULT[0])
+DEFAULT_STANDING_HEIGHT = standing_height_groups(DEFAULT_GROUP_LENGTHS, SOLE_DEFAULT[0])
 FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than this
 FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
 SCALE_WARN_REL = 0.05
@@ -325,8 +325,7 @@ def _solve(problem, weights, log, f_start=None):
     progress(0.15, "keyframes: depth signs")
     for rnd in range(2):
         L17 = sf.group_lengths[BONE_GROUP]
-        soles0 = np.where(np.isfinite(problem.sole_heights), problem.sole_heights,
-                          np.exp(sf.log_scale) * _SOLE_DEFAULT)
+        soles0 = sole_centre(problem.sole_heights, np.exp(sf.log_scale))
         choice, Xw, cam_params, ground_info = _initial_poses(
             problem, w, rays, sf.root_depth, L17, soles0, float(np.mean(f_init)), cam,
             previous=None if rnd == 0 else choice.signs)
