@@ -129,8 +129,9 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         col.prop(actor, "height_m")
         col.prop(actor, "annotation_sigma_px")
         col.prop(actor, "pose_prior")
-        col.prop(actor, "heel_height_m")
-        col.prop(actor, "ball_height_m")
+        # 0 means "estimate it": say so rather than show a sole 0 m high
+        col.prop(actor, "heel_height_m", text="Heel Height" if actor.heel_height_m > 0 else "Heel (auto)")
+        col.prop(actor, "ball_height_m", text="Ball Height" if actor.ball_height_m > 0 else "Ball (auto)")
         col.prop(actor, "color")
 
 

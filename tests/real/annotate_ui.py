@@ -220,8 +220,8 @@ def _steps(bpy, checks):
         bpy.ops.screen.screen_full_area()
     yield 0.5
     area = _clip_area(bpy)
-    main, ui = _regions(area)
-    ui.active_panel_category = "VideoMocap"
+    main, sidebar = _regions(area)
+    sidebar.active_panel_category = "VideoMocap"
     space = area.spaces.active
     space.show_region_hud = False
     ui.goto(scene, KEYFRAME)
@@ -377,7 +377,7 @@ def _steps(bpy, checks):
         with _override(bpy, area, main):
             bpy.ops.clip.view_all(fit_view=True)  # the whole frame: every point clickable
         yield 0.3
-        with _override(bpy, area, ui):
+        with _override(bpy, area, sidebar):
             bpy.ops.videomocap.place_joints('INVOKE_DEFAULT')
         yield 0.2
         for i, p in enumerate(points):
