@@ -7,7 +7,9 @@ entry point.  About 20 s in all.
 """
 
 import copy
+import dataclasses
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -520,7 +522,6 @@ def test_given_sole_heights_place_an_actor_in_platform_shoes():
     """Platform soles lift the feet 6 cm: left to the anthropometric default, the
     contacts put the body 20 cm off along the rays; given (``sole_heights_m``, as a
     user who knows the footwear), the solve keeps them and the poses."""
-    import dataclasses
     m = scenes.procedural_walk(seed=3)
     P3 = m.points.copy()
     P3[..., 2] += 0.06
@@ -559,6 +560,5 @@ def test_a_keyframe_far_off_its_annotations_is_reported():
     sol = solve_problem(build_problem(parse_capture(doc)))
     miss = [w for w in sol.diagnostics["warnings"] if "misses the annotated points" in w]
     assert len(miss) == 1
-    import re
     px = {int(f): float(v) for f, v in re.findall(r"(\d+) \((\d+) px\)", miss[0].split(":")[0])}
     assert k in px and px[k] == max(px.values())
