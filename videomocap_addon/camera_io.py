@@ -3,7 +3,7 @@
 
 Camera sources, by ``scene.videomocap.camera_mode``:
 
-* ``STATIC_UNKNOWN_FOCAL``: no pose, ``focal_px`` null (the solvers estimate it).
+* ``STATIC_UNKNOWN_FOCAL``: no pose, ``focal_px`` null (the solvers assume a normal lens).
 * ``STATIC_KNOWN``: the clip's intrinsics (``clip.tracking.camera``), no pose.
 * ``STATIC_POSED``: the camera object at the first frame: ``"static"`` pose.
 * ``MOVING``: a camera object evaluated per frame (animated, or following the

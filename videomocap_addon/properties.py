@@ -28,7 +28,8 @@ CONTACT_ITEMS = [
 ]
 CAMERA_MODE_ITEMS = [
     ("STATIC_UNKNOWN_FOCAL", "Static, Unknown Focal",
-     "Static camera; the solvers estimate focal length and camera pose"),
+     "Static camera, lens unknown: the solvers estimate the camera pose and assume a normal lens "
+     "(about 40 mm full-frame); Known Focal is better when the lens is known"),
     ("STATIC_KNOWN", "Static, Known Focal",
      "Static camera with the clip's focal length (Track > Camera); "
      "the solvers estimate the camera pose"),

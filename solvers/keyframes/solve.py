@@ -33,13 +33,8 @@ DEFAULT_STANDING_HEIGHT = standing_height_groups(DEFAULT_GROUP_LENGTHS, SOLE_DEF
 FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than this
 FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
 SCALE_WARN_REL = 0.05
+FULL_FRAME_DIAGONAL_MM = 43.27  # of a 36 x 24 mm frame
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
-# An unknown focal length is fitted under the minimal pose prior, then held
-# while the learnt prior refines the poses this many steps: fitted together, the
-# learnt prior moved the focal length (the demo's 4.9 -> 38 %, CMU's 9 -> 20 %;
-# docs/design/keyframes.md, "A pose prior learnt from motion data").  20 steps
-# gained 0.26 cm more but cost 0.03 s, past the 0.3 s target.
-FOCAL_HELD_ITERATIONS = 10
 MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those with their signs only
 # A keyframe whose solved pose misses its annotated points by more than this
 # many times their precision (and MISS_MIN_PX), rms, is reported.
@@ -348,27 +343,28 @@ def _solve(problem, weights, log, f_start=None):
     energy = Energy(problem, cam, w, s_sigma, log_s0, focal0=f_prior)
     q0 = initial_q(Xw)
     prior = pose_prior(problem.annotation_sigma_px, problem.pose_prior)
-    focal_first = not problem.known_focal and prior is not None and problem.pose_prior != "minimal"
     # Step 2 first honours the hints' signs only, then their margin off the
-    # hinge (Weights.hint_margin) for a few steps from there: fitted together
-    # the margin trades with an unknown focal length through the perspective
-    # (focal error 9.1 -> 9.8 %), and from the start it sends some captures to
-    # other basins (docs/design/keyframes.md, "Session 10").
+    # hinge (Weights.hint_margin) for a few steps from there: from the start
+    # the margin sends some captures to other basins (docs/design/keyframes.md,
+    # "Session 10").
     first = (Energy(problem, cam, dataclasses.replace(w, hint_margin=0.0), s_sigma, log_s0, focal0=f_prior)
              if w.hint_margin > 0 else energy)
-    q, s3, X3, res = fit_skeleton(first, q0, shared0, max_iter=FIT_ITERATIONS,
-                                  pose_prior=pose_prior(problem.annotation_sigma_px, "minimal")
-                                  if focal_first else prior,
-                                  backtrack=FIT_BACKTRACK)
+    # With noisy points an unknown focal length is held at its first guess
+    # through step 2: the keyframes' points do not tell it (a camera of 800 px
+    # started at 1408 stayed at 1159-1410 after 50 steps under the minimal
+    # prior; under the learnt prior the steps move it the wrong way, the demo's
+    # 4.9 -> 38 %), and the steps it took under the minimal prior were the
+    # learnt prior's that the poses lacked (docs/design/keyframes.md, "Session
+    # 11: an unknown focal length held at its first guess").
+    lo = up = None
+    if not problem.known_focal and not search_focal:
+        lo, up = held_focal_bounds(energy, shared0)
+    q, s3, X3, res = fit_skeleton(first, q0, shared0, max_iter=FIT_ITERATIONS, shared_lower=lo,
+                                  shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
     iterations = res.iterations
-    if focal_first:
-        lo, up = held_focal_bounds(energy, s3)
-        q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=FOCAL_HELD_ITERATIONS, shared_lower=lo,
+    if first is not energy:
+        q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=MARGIN_ITERATIONS, shared_lower=lo,
                                       shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
-        iterations += res.iterations
-    elif first is not energy:
-        q, s3, X3, res = fit_skeleton(energy, q, s3, max_iter=MARGIN_ITERATIONS, pose_prior=prior,
-                                      backtrack=FIT_BACKTRACK)
         iterations += res.iterations
     focal_rounds = None
     if search_focal:
@@ -414,8 +410,9 @@ def _solve(problem, weights, log, f_start=None):
     if "focal" in stds:
         rel = float(np.expm1(stds["focal"]))
         diag["focal_rel_std"] = rel
-        if rel > FOCAL_WARN_REL:
-            warnings.append(_focal_warning(problem, X3, R3, t3, rel))
+        held = not problem.known_focal and not search_focal
+        if rel > FOCAL_WARN_REL or held:
+            warnings.append(_focal_warning(problem, X3, R3, t3, rel, float(f3[0]) if held else None))
     if "scale" in stds:
         rel = float(np.expm1(stds["scale"]))
         diag["scale_rel_std"] = rel
@@ -452,11 +449,15 @@ def _solve(problem, weights, log, f_start=None):
                             R3, t3, reproj, diag)
 
 
-def _focal_warning(problem, X, R, t, rel):
+def _focal_warning(problem, X, R, t, rel, held_px=None):
+    """The warning on an unknown focal length: how well the annotations determine
+    it (``rel``, relative standard deviation) and why.  ``held_px``: the first
+    guess it was held at (pixels) for noisy points, None when it was solved for."""
     Xc = np.einsum("kab,kjb->kja", R, X) + t[:, None, :]
     z = Xc[..., 2][problem.observed]
     depth_ratio = float(np.std(z) / max(np.mean(z), 1e-9))
-    kind = "unobservable" if rel > FOCAL_BAD_REL else "poorly determined"
+    kind = ("unobservable" if rel > FOCAL_BAD_REL else "poorly determined" if rel > FOCAL_WARN_REL
+            else "determined")
     if depth_ratio < 0.05:
         why = (f"the actor's depth varies by only {100 * depth_ratio:.1f} % of the camera distance, so the "
                "view is nearly orthographic and distance and focal length trade off")
@@ -464,7 +465,16 @@ def _focal_warning(problem, X, R, t, rel):
         why = "there are no ground contacts and no height to relate image size to distance"
     else:
         why = "the poses and contacts constrain the perspective too weakly"
-    return (f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; enter camera.focal_px if it is known")
+    fix = "enter camera.focal_px if it is known"
+    if held_px is None:
+        return f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; {fix}"
+    # 35 mm-equivalent focal length: the same field of view across the diagonal
+    mm = held_px / float(np.hypot(*problem.image_size)) * FULL_FRAME_DIAGONAL_MM
+    how = (f"the annotations would determine it to about ±{100 * rel:.0f} %, but with noisy points the "
+           "solve does not search it" if kind == "determined" else
+           f"the annotations leave it {kind} (about ±{100 * rel:.0f} %): {why}")
+    return (f"focal length not measured: held at its first guess, {held_px:.0f} px (a {mm:.0f} mm lens in "
+            f"full-frame terms); {how}; {fix} (the lens's focal length, or Static, Known Focal in the add-on)")
 
 
 def _annotation_misses(problem, reproj):

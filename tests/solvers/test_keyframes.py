@@ -518,6 +518,26 @@ def test_unknown_focal_length_is_fitted_without_the_hint_margin():
     assert not np.allclose(a.points, b.points, atol=1e-3)
 
 
+def test_unknown_focal_length_is_held_at_its_first_guess_and_reported():
+    """With noisy points an unknown focal length is held at its first guess (1.1 x the
+    image width) whatever the pose prior, and a warning says it is not a measurement."""
+    m = scenes.procedural_walk(seed=3)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="none",
+                                     known_focal=False)
+    sols = {}
+    for prior in ("learnt", "minimal"):
+        doc["actors"][0]["pose_prior"] = prior
+        sols[prior] = solve_problem(build_problem(parse_capture(doc)))
+    learnt, minimal = sols["learnt"], sols["minimal"]
+    assert learnt.focal[0] == minimal.focal[0] == pytest.approx(1.1 * 1280, rel=1e-12)
+    assert not np.allclose(learnt.points, minimal.points, atol=1e-2)
+    warn = [w for w in learnt.diagnostics["warnings"] if w.startswith("focal length")]
+    assert len(warn) == 1
+    assert "not measured: held at its first guess, 1408 px" in warn[0] and "camera.focal_px" in warn[0]
+    assert re.search(r"a \d+ mm lens in full-frame terms", warn[0])
+
+
 def test_given_sole_heights_place_an_actor_in_platform_shoes():
     """Platform soles lift the feet 6 cm: left to the anthropometric default, the
     contacts put the body 20 cm off along the rays; given (``sole_heights_m``, as a
