@@ -293,8 +293,8 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
         tcam = clip.tracking.camera
         if mode == "STATIC_UNKNOWN_FOCAL":
             # the keyframes' points do not tell the focal length (docs/design/keyframes.md, "Session 11")
-            col.label(text="Focal length assumed: a normal lens (about 40 mm)", icon='INFO')
-            col.label(text="Known Focal is better when the lens is known")
+            col.label(text="Assumed lens: about 40 mm", icon='INFO')
+            col.label(text="Set Known Focal if the lens is known")
         elif mode == "STATIC_KNOWN":
             col.label(text=f"Focal: {tcam.focal_length:.1f} mm = "
                       f"{tcam.focal_length_pixels:.0f} px")
