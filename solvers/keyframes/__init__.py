@@ -2,8 +2,9 @@
 
 From the 2D points annotated at the keyframes, the bone-direction hints and the
 contacts, find the bone lengths, one 3D pose per keyframe and (when unknown)
-the focal length and the static camera's pose.  Modules, in the order the
-pipeline runs them:
+the static camera's pose and the focal length (searched for exact points; with
+noisy ones held at a normal lens's, which they cannot correct).  Modules, in the
+order the pipeline runs them:
 
 ``problem``    the capture turned into arrays, with its validation;
 ``camera``     the keyframes' pinhole cameras (known, or static and unknown);
