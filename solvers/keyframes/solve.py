@@ -356,9 +356,8 @@ def _solve(problem, weights, log, f_start=None):
     # 4.9 -> 38 %), and the steps it took under the minimal prior were the
     # learnt prior's that the poses lacked (docs/design/keyframes.md, "Session
     # 11: an unknown focal length held at its first guess").
-    lo = up = None
-    if not problem.known_focal and not search_focal:
-        lo, up = held_focal_bounds(energy, shared0)
+    hold_focal = not problem.known_focal and not search_focal
+    lo, up = held_focal_bounds(energy, shared0) if hold_focal else (None, None)
     q, s3, X3, res = fit_skeleton(first, q0, shared0, max_iter=FIT_ITERATIONS, shared_lower=lo,
                                   shared_upper=up, pose_prior=prior, backtrack=FIT_BACKTRACK)
     iterations = res.iterations
@@ -410,9 +409,8 @@ def _solve(problem, weights, log, f_start=None):
     if "focal" in stds:
         rel = float(np.expm1(stds["focal"]))
         diag["focal_rel_std"] = rel
-        held = not problem.known_focal and not search_focal
-        if rel > FOCAL_WARN_REL or held:
-            warnings.append(_focal_warning(problem, X3, R3, t3, rel, float(f3[0]) if held else None))
+        if rel > FOCAL_WARN_REL or hold_focal:
+            warnings.append(_focal_warning(problem, X3, R3, t3, rel, float(f3[0]) if hold_focal else None))
     if "scale" in stds:
         rel = float(np.expm1(stds["scale"]))
         diag["scale_rel_std"] = rel
