@@ -292,7 +292,9 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
         mode = settings.camera_mode
         tcam = clip.tracking.camera
         if mode == "STATIC_UNKNOWN_FOCAL":
-            # the keyframes' points do not tell the focal length (docs/design/keyframes.md, "Session 11")
+            # the keyframes' points do not tell the focal length, so the solver holds its
+            # first guess, solvers.keyframes.solve.focal_guess: 1.1 x the longer image side,
+            # 38 mm full-frame for 4:3, 41 mm for 16:9 (docs/design/keyframes.md, "Session 11")
             col.label(text="Assumed lens: about 40 mm", icon='INFO')
             col.label(text="Set Known Focal if the lens is known")
         elif mode == "STATIC_KNOWN":

@@ -183,6 +183,7 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
     iL = K + np.arange(N_GROUPS)
     iS = K + N_GROUPS
     hg = np.array(HEIGHT_GROUPS)
+    heel_given = bool(np.isfinite(problem.sole_heights[0]))   # then the heel does not scale
 
     def nll(x):
         logZ, logL, logs = x[iZ], x[iL], x[iS]
@@ -236,12 +237,11 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
         g[iS] += rs / scale_sigma
         if height is not None:
             Lg = np.exp(logL)
-            given = np.isfinite(problem.sole_heights[0])
             heel = sole_centre(problem.sole_heights, np.exp(logs))[0]
             rh = (np.sum(Lg[hg]) + heel - height) / w.height
             total += 0.5 * rh * rh
             g[iL[hg]] += rh * Lg[hg] / w.height
-            if not given:
+            if not heel_given:
                 g[iS] += rh * heel / w.height
         return total, g
 
