@@ -32,7 +32,7 @@ import numpy as np
 from .. import names
 from ..skeleton.definition import N_DOFS
 from . import framemodel
-from .problem import G
+from .problem import G, prior_weights
 
 __all__ = ["Oracle"]
 
@@ -139,7 +139,7 @@ class Oracle:
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
         self.w_acc = s.accel_weight * layout.dt ** 4
         self.w_force = s.force_weight
-        self.w_prior = s.prior_weight
+        self.w_prior = prior_weights(s)                     # (37,)
         self.w_target = 1e-6
         self.q_prior = seg.key_interpolation()
         self.x_target0 = np.zeros(layout.nx - layout.n_ctrl - layout.n_force)
@@ -369,13 +369,13 @@ class Oracle:
         rows, cols, vals = [], [], []
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             A2, A0 = B2[:, lay.free], B0[:, lay.free]
-            H = 2 * self.w_acc * (A2.T @ A2) + 2 * self.w_prior * (A0.T @ A0)
+            H_acc, H_prior = 2 * self.w_acc * (A2.T @ A2), 2 * (A0.T @ A0)
             free = idx[lay.free]
             for d in range(len(dofs)):
                 r, c = np.meshgrid(free[:, d], free[:, d], indexing="ij")
                 rows.append(r.ravel())
                 cols.append(c.ravel())
-                vals.append(H.ravel())
+                vals.append((H_acc + self.w_prior[dofs[d]] * H_prior).ravel())
         force = np.arange(lay.n_ctrl, lay.n_ctrl + lay.n_force)
         targets = np.arange(lay.n_ctrl + lay.n_force, lay.nx)
         rows += [force, targets]
@@ -707,7 +707,7 @@ class Oracle:
         dx = x[lay.n_ctrl + lay.n_force:] - self.x_target0
         return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2)) + self._compl_value(x, c)
                 + self.w_acc * float(np.sum(Q[2] ** 2))
-                + self.w_prior * float(np.sum((Q[0] - self.q_prior) ** 2))
+                + float(np.sum(self.w_prior * (Q[0] - self.q_prior) ** 2))
                 + self.w_force * float(forces @ forces) + self.w_target * float(dx @ dx)
                 + self.key_prior_value(x)[0])
 
@@ -764,7 +764,7 @@ class Oracle:
         Q = c["Q"]
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             gC = (2 * self.w_acc * (B2.T @ Q[2][:, dofs])
-                  + 2 * self.w_prior * (B0.T @ (Q[0][:, dofs] - self.q_prior[:, dofs])))
+                  + 2 * (B0.T @ ((Q[0][:, dofs] - self.q_prior[:, dofs]) * self.w_prior[dofs])))
             grad[idx[lay.free].ravel()] += gC[lay.free].ravel()
         gk = self.key_prior_value(x)[1]
         if gk is not None:

@@ -44,6 +44,9 @@ FOOT_POINTS = names.FOOT_CONTACT_POINTS          # ankle.L, toe.L, ankle.R, toe.
 _P = names.POINT_INDEX
 G = 9.81
 KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
+# the dofs that move a limb or the spine out of its swing plane, by their last name part
+# (Settings.out_of_plane_prior_weight)
+OUT_OF_PLANE_DOFS = ("abduct", "twist", "bend", "toe_out")
 # Settings.contact_soft_ends_s's default
 SOFT_ENDS_S = 0.03
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
@@ -141,6 +144,19 @@ class Settings:
         linear interpolation of the key poses: settles the dofs the images
         and physics leave free (the twist of a straight limb, the neck's
         twist), far below the image term's curvature.
+    out_of_plane_prior_weight : float
+        The same pull, in place of ``prior_weight``, on the dofs that take a
+        limb or the spine out of its swing plane (``OUT_OF_PLANE_DOFS``: every
+        abduction, twist, side bend and toe-out).  The images barely see them
+        (a limb turned out of its plane moves along the viewing rays) and
+        physics hardly does, so a prior as weak as the rest's let a walker's
+        swinging leg and arms leave their planes (docs/design/interpolation.md,
+        "Session 12: the out-of-plane pull").  Measured at 100 against 10
+        (``benchmarks/interpolation.py --quick --no-speed``): table 1 with true
+        key poses CMU / jump / run / walk 2.92 / 2.99 / 5.90 / 4.66 -> 2.98 /
+        2.94 / 5.74 / 3.73 cm, with the keyframe stage's 5.62 / 7.79 / 16.57 /
+        7.22 -> 5.04 / 7.64 / 16.14 / 6.63; the OpenSim walk's vertical GRF
+        7.4 -> 6.9 % body weight.
     key_poses : {"auto", "hard", "refit", "soft"}
         ``hard``: each segment between keyframes is its own program, its end
         poses held exactly.  ``refit``: the same segments, first solved with
@@ -242,6 +258,7 @@ class Settings:
     accel_weight: float = None
     force_weight: float = 1e-3
     prior_weight: float = 10.0
+    out_of_plane_prior_weight: float = 100.0
     force_rate_weight: float = None
     contact_soft_ends_s: float = SOFT_ENDS_S
     start: str = "auto"
@@ -332,6 +349,8 @@ class Settings:
                       isinstance(self.accel_weight, (int, float))
                       and 0 <= float(self.accel_weight) < float("inf"))),
                   ("force_weight", self.force_weight >= 0),
+                  ("prior_weight", self.prior_weight >= 0),
+                  ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
                   ("force_rate_weight", self.force_rate_weight is None or (
                       isinstance(self.force_rate_weight, (int, float))
                       and 0 <= float(self.force_rate_weight) < float("inf"))),
@@ -959,6 +978,18 @@ def with_key_poses(prob, capture_actor, key_q):
                                         prob.sole, prob.settings, warnings)
     return replace(prob, key_q=key_q, ground=ground, fixed=fixed, distance=distance, warnings=warnings,
                    soft_segments=False)
+
+
+def out_of_plane_dofs():
+    """Indices of ``OUT_OF_PLANE_DOFS``' dofs (every abduction, twist, side bend and toe-out)."""
+    return np.array([i for i, d in enumerate(DOF_NAMES) if d.split(".")[-1] in OUT_OF_PLANE_DOFS])
+
+
+def prior_weights(settings):
+    """Weight (37,) of each dof's pull to the key poses' interpolation (``Settings``)."""
+    w = np.full(N_DOFS, float(settings.prior_weight))
+    w[out_of_plane_dofs()] = float(settings.out_of_plane_prior_weight)
+    return w
 
 
 def dof_groups():

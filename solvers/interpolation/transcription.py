@@ -17,7 +17,8 @@ controls).
 
 Objective: robust reprojection (``Settings.robust``) of every weighted
 observation in units of the pixel noise + ``torque_weight`` sum |u / (m g 1 m)|^2
-+ ``accel_weight`` sum |qdd dt^2|^2 + ``prior_weight`` sum |q - q_linear|^2 +
++ ``accel_weight`` sum |qdd dt^2|^2 + ``prior_weight`` sum |q - q_linear|^2 (with
+``out_of_plane_prior_weight`` on the abductions, twists, bends and toe-outs) +
 ``force_weight`` sum |beta|^2.
 
 The program goes to IPOPT as casadi Callbacks over one :class:`Oracle`

@@ -167,6 +167,46 @@ def test_hessian_pattern_holds_every_gauss_newton_entry():
     assert orc.H_sp.nnz < 0.8 * sum(int(v.sum()) ** 2 for v in (lay.win_x >= 0)) / 2
 
 
+def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.layout import Layout, initial_guess
+    from solvers.interpolation.oracle import Oracle
+    _, capture, truth, kr = make_scene(keyframes=5)
+    only_prior = dict(image_weight=0.0, torque_weight=0.0, accel_weight=0.0, force_weight=0.0,
+                      contact_soft_ends_s=0.0)
+    oop = pr.out_of_plane_dofs()
+    assert {DOF_NAMES[i] for i in oop} >= {"femur.L.abduct", "humerus.R.twist", "back.bend",
+                                           "metatarsal.L.toe_out"}
+    assert not {"femur.L.flex", "tibia.R.flex", "root.tx"} & {DOF_NAMES[i] for i in oop}
+    rng = np.random.default_rng(3)
+    values = {}
+    for w_in, w_out in ((10.0, 0.0), (0.0, 100.0)):
+        prob = pr.build_problem(capture, kr, "athlete",
+                                pr.Settings(prior_weight=w_in, out_of_plane_prior_weight=w_out, **only_prior))
+        seg = prob.segment(1)
+        lay = Layout(seg, prob.dt, prob.settings)
+        orc = Oracle(prob, seg, lay, physics=False)
+        x = initial_guess(prob, seg, lay)
+        orc.x_target0 = x[lay.n_ctrl + lay.n_force:].copy()
+        dx = np.zeros_like(x)
+        dx[:lay.n_ctrl] = rng.normal(size=lay.n_ctrl) * 0.05
+        Q = orc.evaluate(x + dx)["Q"][0]
+        dev = (Q - seg.key_interpolation()) ** 2
+        weights = np.full(len(DOF_NAMES), w_in)
+        weights[oop] = w_out
+        expected = float(np.sum(weights * dev))
+        assert orc.f(x + dx) == pytest.approx(expected, rel=1e-9)
+        # a quadratic: the gradient's change is the constant Hessian times the step
+        H = orc.H_const.tocsr()
+        g1, g0 = orc.gradient(x + dx), orc.gradient(x)
+        assert np.allclose((g1 - g0)[:lay.n_ctrl], (H @ dx)[:lay.n_ctrl], rtol=1e-7, atol=1e-9)
+        values[(w_in, w_out)] = expected
+    # each setting reaches only its own dofs
+    assert values[(10.0, 0.0)] > 0 and values[(0.0, 100.0)] > 0
+    with pytest.raises(ValueError, match="out_of_plane_prior_weight"):
+        pr.Settings(out_of_plane_prior_weight=-1.0).validate()
+
+
 # -- the stage on a jump ---------------------------------------------------------------
 
 def test_jump_obeys_physics_and_fits_the_images(jump):
