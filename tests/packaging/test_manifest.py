@@ -97,6 +97,8 @@ def test_each_platform_gets_scipy_for_both_pythons_and_one_abi3_wheel_each():
     ("out/", True),
     ("dist/", True),
     ("wheels/", True),
+    ("local/", True),
+    ("local/cmu_samples/", True),
     (".ci/", True),
     (".venv/", True),
     (".venv-compat/", True),
