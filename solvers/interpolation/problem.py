@@ -151,7 +151,7 @@ class Settings:
         (a limb turned out of its plane moves along the viewing rays) and
         physics hardly does, so a prior as weak as the rest's let a walker's
         swinging leg and arms leave their planes (docs/design/interpolation.md,
-        "Session 12: the out-of-plane pull").  Measured at 100 against 10
+        "The out-of-plane pull").  Measured at 100 against 10
         (``benchmarks/interpolation.py --quick --no-speed``): table 1 with true
         key poses CMU / jump / run / walk 2.92 / 2.99 / 5.90 / 4.66 -> 2.98 /
         2.94 / 5.74 / 3.73 cm, with the keyframe stage's 5.62 / 7.79 / 16.57 /

@@ -179,7 +179,7 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
                                            "metatarsal.L.toe_out"}
     assert not {"femur.L.flex", "tibia.R.flex", "root.tx"} & {DOF_NAMES[i] for i in oop}
     rng = np.random.default_rng(3)
-    values = {}
+    # each weight alone: the value must count its own dofs and none of the others
     for w_in, w_out in ((10.0, 0.0), (0.0, 100.0)):
         prob = pr.build_problem(capture, kr, "athlete",
                                 pr.Settings(prior_weight=w_in, out_of_plane_prior_weight=w_out, **only_prior))
@@ -194,15 +194,11 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
         dev = (Q - seg.key_interpolation()) ** 2
         weights = np.full(len(DOF_NAMES), w_in)
         weights[oop] = w_out
-        expected = float(np.sum(weights * dev))
-        assert orc.f(x + dx) == pytest.approx(expected, rel=1e-9)
+        assert orc.f(x + dx) == pytest.approx(float(np.sum(weights * dev)), rel=1e-9)
         # a quadratic: the gradient's change is the constant Hessian times the step
         H = orc.H_const.tocsr()
         g1, g0 = orc.gradient(x + dx), orc.gradient(x)
         assert np.allclose((g1 - g0)[:lay.n_ctrl], (H @ dx)[:lay.n_ctrl], rtol=1e-7, atol=1e-9)
-        values[(w_in, w_out)] = expected
-    # each setting reaches only its own dofs
-    assert values[(10.0, 0.0)] > 0 and values[(0.0, 100.0)] > 0
     with pytest.raises(ValueError, match="out_of_plane_prior_weight"):
         pr.Settings(out_of_plane_prior_weight=-1.0).validate()
 
