@@ -5,6 +5,7 @@ Run from the repository root (the data live in ``../shared/evaldata`` or
 
     .venv/bin/python benchmarks/interpolation.py [--quick] [--motions cmu,jump,run,walk]
         [--no-speed] [--repeat 3] [--key-poses auto|hard|refit|soft] [--force-rate W]
+        [--set NAME=VALUE] [--seeds 0 1 2] [--estimated-keys]
 
 Accuracy (table 1).  Each motion (CMU 01_01 jumps; DeepMimic jump, run, walk)
 is made exactly representable by the skeleton (``Motion.rigidified``),
@@ -137,9 +138,9 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             "status": status}
 
 
-def run_motion(name, quick, overrides=None, estimated=False):
+def run_motion(name, quick, overrides=None, estimated=False, seed=0):
     motion = load(name, quick)
-    capture, truth, kr = scene(motion, estimated=estimated)
+    capture, truth, kr = scene(motion, seed=seed, estimated=estimated)
     keys = np.array(capture.actors[0].keyframes)
     frames = np.arange(keys[0], keys[-1] + 1)
     mass = capture.actors[0].mass_kg
@@ -169,7 +170,7 @@ def run_motion(name, quick, overrides=None, estimated=False):
     if not estimated:
         # the same method on exact tracks: how near a motion that obeys the physics model can
         # come to this recording (its own flight |a-g| is in the "recording" row)
-        cap0, _, kr0 = scene(motion, track_noise_px=0.0)
+        cap0, _, kr0 = scene(motion, seed=seed, track_noise_px=0.0)
         t0 = time.perf_counter()
         res = interpolate(cap0, kr0, Log(), pr.Settings(**over))
         a = res.actors[0]
@@ -278,6 +279,9 @@ def main(argv=None):
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
     add_settings_options(ap, ("auto", "hard", "refit", "soft"), "table 1")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="S",
+                    help="noise seeds of table 1 (default 0); with several, one table each and "
+                         "the full method's joint error per motion over them")
     ap.add_argument("--estimated-keys", action="store_true",
                     help="table 1 with the keyframe stage's key poses (keyframe annotations with "
                          "2 px noise) instead of the true ones: the whole pipeline after tracking")
@@ -288,10 +292,20 @@ def main(argv=None):
     if not evaldata().is_dir():
         print(f"evaldata not found at {evaldata()}; set VIDEOMOCAP_EVALDATA")
         return 2
-    results = {}
-    for name in args.motions.split(","):
-        results[name] = run_motion(name, args.quick, overrides, args.estimated_keys)
-    print_table(results)
+    full = {}
+    for seed in args.seeds:
+        if len(args.seeds) > 1:
+            print(f"noise seed {seed}")
+        results = {}
+        for name in args.motions.split(","):
+            results[name] = run_motion(name, args.quick, overrides, args.estimated_keys, seed)
+            full.setdefault(name, []).append(results[name][1]["full"]["err_cm"])
+        print_table(results)
+    if len(args.seeds) > 1:
+        print("full method, joint error cm per seed (" + ", ".join(str(s) for s in args.seeds) + ") and mean:")
+        for name, errs in full.items():
+            print(f"  {name:<8} " + " / ".join(f"{e:.2f}" for e in errs) + f"   mean {np.mean(errs):.2f}")
+        print(f"  all motions, mean {np.mean([e for v in full.values() for e in v]):.2f}")
     if not args.no_speed:
         print()
         speed(args.repeat)
