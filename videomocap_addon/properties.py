@@ -156,7 +156,7 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
         items=[('AUTO', "Refitted",
                 "Each segment is first solved with its key poses as soft targets, each key pose "
                 "then moved to where its two segments put it and held: no kinks at the keyframes "
-                "(measured on walking: ground force error 6.5 % instead of 7.7 % of body weight, "
+                "(measured on walking: ground force error 6.9 % instead of 7.8 % of body weight, "
                 "contact slide 0.1 instead of 2.1 mm on the demo jump), about 1.5 times the time of "
                 "Held. An actor that never leaves the ground (a walk) also gets gently smoothed "
                 "contact forces. Exact key poses (Point Precision 0) are held"),
@@ -165,7 +165,7 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                ('REFINED', "Refitted, Smooth Forces",
                 "Refitted, and the contact forces are kept from jumping between frames "
                 "more firmly than Refitted does for a walk, and for jumps and runs too "
-                "(measured on walking: 6.9 % of body weight error, as Refitted within noise); landings "
+                "(measured on walking: 7.2 % of body weight error, as Refitted within noise); landings "
                 "from a flight keep their impact; the fit to the images is a little looser")],
         description="How the physics treats the key poses")
     soft_contact_ends: BoolProperty(
