@@ -520,7 +520,7 @@ def test_unknown_focal_length_is_fitted_without_the_hint_margin():
 
 def test_unknown_focal_length_is_held_at_its_first_guess_and_reported():
     """With noisy points an unknown focal length is held at its first guess (1.1 x the
-    image width) whatever the pose prior, and a warning says it is not a measurement."""
+    longer image side) whatever the pose prior, and a warning says it is not a measurement."""
     m = scenes.procedural_walk(seed=3)
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
     doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="none",
