@@ -33,7 +33,8 @@ penetration (mm, deepest sole below z = 0); flight: mean |CoM acceleration -
 g| (m/s^2) over frames whose neighbours are airborne too; root residual (max,
 % body weight); runtime (s, the interpolation stage, 2 processes).
 
-Speed: one 20-frame segment (setup + solve), a 100-frame clip (4 keyframes)
+Speed: one 20-frame segment (setup + solve, the firm pass and the relaxed
+one: ``solvers.interpolation.relax``), a 100-frame clip (4 keyframes)
 with the key poses held and refitted (the default for the keyframe stage's),
 and 50 against 100 frames (the issue asks 2N <= 2.2 x N); each timed
 ``--repeat`` times, minimum and median of the wall time and of the CPU time
@@ -58,6 +59,7 @@ from solvers import dynamics, names  # noqa: E402
 from solvers.formats import parse_capture  # noqa: E402
 from solvers.interpolation import dynamics_link  # noqa: E402
 from solvers.interpolation import problem as pr  # noqa: E402
+from solvers.interpolation import relax  # noqa: E402
 from solvers.interpolation.pipeline import interpolate  # noqa: E402
 from solvers.interpolation.reference import keyframe_result_from_truth, linear_interpolation  # noqa: E402
 from solvers.log import Log  # noqa: E402
@@ -221,7 +223,6 @@ def timed(fn, repeat):
 
 
 def speed(repeat):
-    from solvers.interpolation.transcription import solve_segment
     from solvers.interpolation import framemodel
     from solvers.interpolation.solve import default_workers
     motion = load("cmu", quick=False)
@@ -239,11 +240,13 @@ def speed(repeat):
     for i in range(prob.n_segments):
         seg = prob.segment(i)
         box = {}
-        t = timed(lambda: box.setdefault("s", solve_segment(prob, seg)), repeat)
+        # as the segment pool solves it: the firm pull on the swing, then the light one (relax.py)
+        t = timed(lambda: box.setdefault("s", relax.solve_relaxed(prob, seg)), repeat)
         sol = box["s"]
+        light = sol.stats.get("relaxed") or {}
         print(f"  one segment, frames {seg.frames[0]}..{seg.frames[-1]} ({seg.n} frames): "
-              f"wall {t[0]:.2f} / {t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f}, {sol.iterations} iterations, "
-              f"{sol.status}")
+              f"wall {t[0]:.2f} / {t[1]:.2f}, CPU {t[2]:.2f} / {t[3]:.2f}, {sol.iterations} iterations "
+              f"({light.get('iterations')} of them relaxed, kept {light.get('kept')}), {sol.status}")
         if i == 1:
             break
     for n_frames, keys in ((50, [1, 25, 50]), (100, [1, 34, 67, 100])):

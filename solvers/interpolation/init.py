@@ -148,7 +148,7 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
 
 def _solve_auto(prob, log, physics, solve):
     """The ``"auto"`` start of :func:`solve_with_start`."""
-    from .transcription import solve_segment
+    from .relax import solve_relaxed
     solutions = solve(prob, log, physics=physics)
     limit = RESOLVE_PX_FACTOR * float(prob.settings.noise_px)
     # converged far from the images (a wrong basin), or stopped short: try the other start
@@ -168,7 +168,7 @@ def _solve_auto(prob, log, physics, solve):
         if i is None:          # a piece of a split flight, or another program than the segments'
             continue
         a = prob.index(sol.frames[0])
-        other = solve_segment(prob, prob.segment(i), q_init=q0[a:a + len(sol.frames)],
+        other = solve_relaxed(prob, prob.segment(i), q_init=q0[a:a + len(sol.frames)],
                               cancel=log.cancelled, physics=physics)
         if other.status == "cancelled":
             from ..log import Cancelled

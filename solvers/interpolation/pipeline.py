@@ -377,6 +377,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not
             seg_diags[-1]["loosened"] = sol.stats["loosened"]
+        if "relaxed" in sol.stats:      # the lighter pull on the swing (relax.py), kept or not
+            seg_diags[-1]["relaxed"] = sol.stats["relaxed"]
         if "refit" in sol.stats:        # its first pass, and how far its start's key pose moved
             seg_diags[-1]["refit"] = sol.stats["refit"]
     status, message = CONVERGED, ""

@@ -47,6 +47,8 @@ KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 # the dofs that move a limb or the spine out of its swing plane, by their last name part
 # (Settings.out_of_plane_prior_weight)
 OUT_OF_PLANE_DOFS = ("abduct", "twist", "bend", "toe_out")
+# the limbs whose flexion is their swing (Settings.swing_prior_weight)
+SWING_BONES = ("humerus", "radius", "femur", "tibia")
 # Settings.contact_soft_ends_s's default
 SOFT_ENDS_S = 0.03
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
@@ -157,6 +159,23 @@ class Settings:
         2.94 / 5.74 / 3.73 cm, with the keyframe stage's 5.62 / 7.79 / 16.57 /
         7.22 -> 5.04 / 7.64 / 16.14 / 6.63; the OpenSim walk's vertical GRF
         7.4 -> 6.9 % body weight.
+    swing_prior_weight : float or None
+        The same pull on the limbs' flexion (``SWING_BONES``: shoulders,
+        elbows, hips, knees), applied in a second pass: a segment solved from a
+        cold start is solved with ``prior_weight`` on them, then again from that
+        solution with this weight (``relax.py``; a relaxed pass that does not
+        converge keeps the first); a solve from a previous solution uses this
+        weight at once.  Over a segment a gait cycle long the key poses' interpolation
+        says the limbs do not swing, and the firm pull held the arms and the
+        swinging leg back where the images see the swing along the viewing
+        rays; from the linear start the light pull alone let a recording the
+        physics cannot follow fall into another basin.  None: one pass, the
+        swing at ``prior_weight``.  Measured (docs/design/interpolation.md,
+        "The swing pull, relaxed"; ``benchmarks/interpolation.py --quick
+        --no-speed --seeds 0 1 2``): table 1 with true key poses, mean over the
+        seeds, CMU / jump / run / walk 3.03 / 3.10 / 5.78 / 3.80 -> 2.99 /
+        2.28 / 5.28 / 3.23 cm; with the keyframe stage's (seed 0) 5.04 / 7.64 /
+        16.14 / 6.63 -> 4.89 / 6.85 / 16.10 / 6.37.
     key_poses : {"auto", "hard", "refit", "soft"}
         ``hard``: each segment between keyframes is its own program, its end
         poses held exactly.  ``refit``: the same segments, first solved with
@@ -259,6 +278,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     out_of_plane_prior_weight: float = 100.0
+    swing_prior_weight: float = 2.0
     force_rate_weight: float = None
     contact_soft_ends_s: float = SOFT_ENDS_S
     start: str = "auto"
@@ -351,6 +371,9 @@ class Settings:
                   ("force_weight", self.force_weight >= 0),
                   ("prior_weight", self.prior_weight >= 0),
                   ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
+                  ("swing_prior_weight", self.swing_prior_weight is None or (
+                      isinstance(self.swing_prior_weight, (int, float))
+                      and 0 <= float(self.swing_prior_weight) < float("inf"))),
                   ("force_rate_weight", self.force_rate_weight is None or (
                       isinstance(self.force_rate_weight, (int, float))
                       and 0 <= float(self.force_rate_weight) < float("inf"))),
@@ -985,11 +1008,25 @@ def out_of_plane_dofs():
     return np.array([i for i, d in enumerate(DOF_NAMES) if d.split(".")[-1] in OUT_OF_PLANE_DOFS])
 
 
+def swing_dofs():
+    """Indices of the flexion dofs of ``SWING_BONES`` (shoulders, elbows, hips, knees)."""
+    return np.array([i for i, d in enumerate(DOF_NAMES)
+                     if d.split(".")[0] in SWING_BONES and d.endswith(".flex")])
+
+
 def prior_weights(settings):
     """Weight (37,) of each dof's pull to the key poses' interpolation (``Settings``)."""
     w = np.full(N_DOFS, float(settings.prior_weight))
     w[out_of_plane_dofs()] = float(settings.out_of_plane_prior_weight)
+    if settings.swing_prior_weight is not None:
+        w[swing_dofs()] = float(settings.swing_prior_weight)
     return w
+
+
+def firm_settings(settings):
+    """``settings`` with the limbs' swing pulled as firmly as the other dofs
+    (``swing_prior_weight`` None): the pass that finds the basin (``relax.py``)."""
+    return replace(settings, swing_prior_weight=None)
 
 
 def dof_groups():

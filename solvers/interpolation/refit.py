@@ -36,7 +36,7 @@ from ..skeleton import forward_kinematics
 
 from .init import solve_with_start
 from .layout import Layout, initial_guess
-from .problem import G, ProblemError, with_key_poses
+from .problem import G, ProblemError, firm_settings, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .discrepancy import loosen_over_smoothed
 from .solve import _run, default_workers, solve_segments
@@ -269,9 +269,11 @@ def first_pass_settings(settings):
     No velocity pass: its ends are about to move.  No soft contact ends either: measured
     with the keyframe stage's key poses (table 1, noise seeds 0-2), soft ends in this pass
     sent the DeepMimic walk of seed 1 to a wrong basin (10.4 cm, ``contact_off_floor``);
-    in step 3 only, every motion and seed came out as good or better.
+    in step 3 only, every motion and seed came out as good or better.  The limbs' swing
+    is pulled firmly (``problem.firm_settings``): step 3, warm from here, relaxes it
+    (``relax.py``).
     """
-    return replace(settings, continuity="position", contact_soft_ends_s=0.0,
+    return replace(firm_settings(settings), continuity="position", contact_soft_ends_s=0.0,
                    max_iter=min(settings.max_iter, FIRST_PASS_MAX_ITER),
                    objective_tol=FIRST_PASS_OBJECTIVE_TOL)
 

@@ -23,6 +23,7 @@ from ..log import Cancelled
 from ..skeleton.definition import N_DOFS
 from . import framemodel
 from .oracle import point_hessian_function
+from .relax import solve_relaxed
 from .transcription import solve_segment
 
 __all__ = ["solve_segments", "default_workers"]
@@ -59,8 +60,16 @@ def _cancelled():
 
 
 def _work(prob, index, physics, q_init, x_init=None, ends=(None, None), ipopt_options=None, cancel=None):
-    """One job of ``_run``: segment ``index`` (in a worker, ``cancel`` is the pool's event)."""
-    return solve_segment(prob, prob.segment(index), q_init=q_init, cancel=cancel or _cancelled,
+    """One job of ``_run``: segment ``index`` (in a worker, ``cancel`` is the pool's event).
+
+    From a cold start the swing is pulled firmly first, then lightly (``relax.py``); from a
+    previous solution (``x_init``) the light pull applies at once.
+    """
+    cancel = cancel or _cancelled
+    if x_init is None:
+        return solve_relaxed(prob, prob.segment(index), q_init=q_init, cancel=cancel, physics=physics,
+                             end_velocities=ends, ipopt_options=ipopt_options)
+    return solve_segment(prob, prob.segment(index), q_init=q_init, cancel=cancel,
                          physics=physics, x_init=x_init, end_velocities=ends, ipopt_options=ipopt_options)
 
 
@@ -200,7 +209,7 @@ def _split_failed_flights(prob, solutions, physics, log):
         for k in range(ka, kb):
             log.check_cancelled()
             seg = prob.segment_between(k, k + 1, i)
-            pieces.append(solve_segment(prob, seg, cancel=log.cancelled, physics=physics))
+            pieces.append(solve_relaxed(prob, seg, cancel=log.cancelled, physics=physics))
         if all(p.status == "converged" for p in pieces):
             keys = ", ".join(str(int(prob.key_frames[k])) for k in range(ka + 1, kb))
             log.warning(f"frames {prob.key_frames[ka]}..{prob.key_frames[kb]}: no single flight arc meets "
@@ -222,6 +231,10 @@ def _run(prob, jobs, workers, log, label):
 
     def describe(i, sol):
         a, b = prob.segment_frames(i)
+        relaxed = sol.stats.get("relaxed")
+        if relaxed and not relaxed["kept"]:
+            log.info(f"frames {a}..{b}: the lighter pull on the limbs' swing did not converge "
+                     f"({relaxed['ipopt_status']}); the firm pull's motion is kept")
         return (f"segment {i + 1}/{n_all}{label} (frames {a}..{b}): "
                 f"{sol.status}, {sol.iterations} iterations, {sol.seconds:.2f} s")
 

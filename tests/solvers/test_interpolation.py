@@ -182,7 +182,8 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
     # each weight alone: the value must count its own dofs and none of the others
     for w_in, w_out in ((10.0, 0.0), (0.0, 100.0)):
         prob = pr.build_problem(capture, kr, "athlete",
-                                pr.Settings(prior_weight=w_in, out_of_plane_prior_weight=w_out, **only_prior))
+                                pr.Settings(prior_weight=w_in, out_of_plane_prior_weight=w_out,
+                                            swing_prior_weight=None, **only_prior))
         seg = prob.segment(1)
         lay = Layout(seg, prob.dt, prob.settings)
         orc = Oracle(prob, seg, lay, physics=False)

@@ -1,0 +1,109 @@
+"""Relax the pull on the limbs' swing once the basin is found.
+
+Every dof is pulled towards the key poses' linear interpolation
+(``Settings.prior_weight``), which settles what the images and physics leave
+free.  But over a segment a gait cycle long the interpolation of two key
+poses at the same phase says "no swing", and the pull holds the arms and
+the swinging leg back where the images, seen along the viewing rays, cannot
+tell a forward swing from a backward one.  A lighter pull on the limbs'
+flexion (``Settings.swing_prior_weight``, ``problem.SWING_BONES``) lets the
+images move them; from a cold start, though, it also lets a segment of a
+recording the physics model cannot follow fall into another basin (the
+DeepMimic run on exact tracks: 10.9 cm against 5.4).
+
+So a segment solved from a cold start (:func:`solve_relaxed`, what the
+segment pool runs) is solved first with the firm pull
+(``problem.firm_settings``), then again from that solution with the light
+one, with a re-solve's warm-start options (``resolve.WARM_IPOPT``, at most
+``RELAX_MAX_ITER`` iterations); the relaxed solution is kept when it
+converged, else the firm one.  Every solve from a previous solution (a
+loosened segment, the velocity pass, refit's held pass, a refinement
+re-solve) starts in a basin already found and uses the light pull at once.
+
+Measured: docs/design/interpolation.md, "The swing pull, relaxed".
+"""
+
+from dataclasses import replace
+
+from .problem import firm_settings
+
+__all__ = ["relaxing", "firm_problem", "solve_relaxed", "relaxed_ipopt_options", "RELAX_MAX_ITER"]
+
+# A relaxed re-solve starts at the firm optimum; one that needs more than this is
+# wandering (CMU 01_01's last segment, seed 2: 150 iterations, 13 s, not converged).
+RELAX_MAX_ITER = 40
+
+
+def relaxing(settings):
+    """True when ``settings`` ask for the firm pass before the light one.
+
+    Not without the image term (nothing else tells the swing) nor when the light
+    pull is the firm one.
+    """
+    w = settings.swing_prior_weight
+    return (w is not None and settings.image_weight > 0
+            and float(w) != float(settings.prior_weight))
+
+
+def firm_problem(prob):
+    """``prob`` with the firm pull on the swing (the first pass)."""
+    return replace(prob, settings=firm_settings(prob.settings))
+
+
+def relaxed_ipopt_options():
+    """IPOPT options of a relaxed re-solve: a warm start's (``resolve.WARM_IPOPT``), at most
+    ``RELAX_MAX_ITER`` iterations, ended by the first settled one."""
+    from .resolve import WARM_IPOPT
+    # one settled iteration ends it, not a warm re-solve's two: the relaxed pass moves little
+    # (measured on the speed benchmark's 20-frame CMU segment: 4 -> 3 iterations, 0.30 -> 0.25 s,
+    # table 1's walk, jump and run at seed 0 the same to 0.01 cm)
+    return dict(WARM_IPOPT, max_iter=RELAX_MAX_ITER, acceptable_iter=1)
+
+
+def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocities=(None, None),
+                  ipopt_options=None):
+    """Solve ``seg`` from a cold start: firm pull on the swing, then the light one.
+
+    Parameters
+    ----------
+    prob : ActorProblem
+        With the light pull (``settings.swing_prior_weight``); when
+        :func:`relaxing` is False, one ``solve_segment`` with these settings.
+    seg : Segment
+    q_init, cancel, physics, end_velocities, ipopt_options
+        As ``transcription.solve_segment`` (the options apply to the firm pass).
+
+    Returns
+    -------
+    SegmentSolution
+        The relaxed solution when it converged, else the firm one (also when
+        the firm pass itself failed or was cancelled).  ``stats["relaxed"]``
+        says whether the relaxed pass was kept, its status, iterations and
+        time; a kept solution's ``iterations`` and ``seconds`` count both
+        passes and it carries the firm pass's other ``stats``.
+    """
+    from .transcription import solve_segment
+    if not relaxing(prob.settings):
+        return solve_segment(prob, seg, q_init=q_init, cancel=cancel, physics=physics,
+                             end_velocities=end_velocities, ipopt_options=ipopt_options)
+    firm = solve_segment(firm_problem(prob), seg, q_init=q_init, cancel=cancel, physics=physics,
+                         end_velocities=end_velocities, ipopt_options=ipopt_options)
+    if firm.status != "converged":
+        return firm
+    light = solve_segment(prob, seg, cancel=cancel, physics=physics, x_init=firm.x,
+                          end_velocities=end_velocities, ipopt_options=relaxed_ipopt_options())
+    if light.status == "cancelled":
+        return light
+    note = {"kept": light.status == "converged", "status": light.status,
+            "ipopt_status": light.ipopt_status, "iterations": int(light.iterations),
+            "seconds": round(float(light.seconds), 3)}
+    if light.status != "converged":
+        firm.stats["relaxed"] = note
+        firm.seconds += light.seconds
+        return firm
+    for key, value in firm.stats.items():
+        light.stats.setdefault(key, value)
+    light.stats["relaxed"] = note
+    light.seconds += firm.seconds
+    light.iterations += firm.iterations
+    return light

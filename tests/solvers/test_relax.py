@@ -1,0 +1,86 @@
+"""The limbs' swing, pulled firmly to find the basin, then lightly (``relax.py``).
+
+The generated walk with two keyframes a gait cycle apart: the key poses' interpolation
+says the limbs do not swing, and the firm pull holds them back where the images see the
+swing along the viewing rays.  Relaxed, the swing comes back.
+"""
+
+import numpy as np
+import pytest
+
+from solvers.interpolation import problem as pr
+from solvers.interpolation import relax
+from solvers.interpolation.pipeline import interpolate
+from solvers.log import Log
+from solvers.skeleton import DOF_NAMES, forward_kinematics
+
+from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
+
+pytestmark = pytest.mark.usefixtures("private_function_cache")
+
+
+@pytest.fixture(scope="module")
+def walk():
+    doc, capture, truth, kr = make_scene("walk", keyframes=2)
+    out = {}
+    for w in (None, pr.Settings().swing_prior_weight):
+        log = Log()
+        out[w] = (interpolate(capture, kr, log, pr.Settings(swing_prior_weight=w)).actors[0], log)
+    return capture, truth, out
+
+
+def _error_cm(actor, truth):
+    X = forward_kinematics(actor.dof_values, truth.lengths)
+    return 100.0 * float(np.linalg.norm(X - truth.points[actor.frames - 1], axis=-1).mean())
+
+
+def test_swing_dofs_are_the_limbs_flexion_and_get_their_own_weight():
+    names = {DOF_NAMES[i] for i in pr.swing_dofs()}
+    assert names == {f"{b}.{s}.flex" for b in pr.SWING_BONES for s in "LR"}
+    w = pr.prior_weights(pr.Settings(prior_weight=10.0, out_of_plane_prior_weight=100.0,
+                                     swing_prior_weight=2.0))
+    assert np.all(w[pr.swing_dofs()] == 2.0)
+    assert np.all(w[pr.out_of_plane_dofs()] == 100.0)
+    rest = np.setdiff1d(np.arange(len(DOF_NAMES)), np.r_[pr.swing_dofs(), pr.out_of_plane_dofs()])
+    assert np.all(w[rest] == 10.0)
+    # the firm settings pull the swing as the other in-plane dofs
+    firm = pr.prior_weights(pr.firm_settings(pr.Settings(prior_weight=10.0, swing_prior_weight=2.0)))
+    assert np.all(firm[pr.swing_dofs()] == 10.0)
+    for bad in (-1.0, float("inf"), "2"):
+        with pytest.raises(ValueError, match="swing_prior_weight"):
+            pr.Settings(swing_prior_weight=bad).validate()
+
+
+def test_relaxing_needs_the_images_and_a_lighter_pull():
+    assert relax.relaxing(pr.Settings())
+    assert not relax.relaxing(pr.Settings(swing_prior_weight=None))
+    assert not relax.relaxing(pr.Settings(swing_prior_weight=10.0, prior_weight=10.0))
+    assert not relax.relaxing(pr.Settings(image_weight=0.0))
+
+
+def test_the_relaxed_swing_comes_nearer_the_walk(walk):
+    _, truth, out = walk
+    firm, _ = out[None]
+    light, _ = out[pr.Settings().swing_prior_weight]
+    assert firm.diagnostics["status"] == light.diagnostics["status"] == "converged"
+    assert not any("relaxed" in d for d in firm.diagnostics["segments"])
+    for d in light.diagnostics["segments"]:
+        assert d["relaxed"]["kept"] and d["relaxed"]["status"] == "converged", d
+        assert 0 < d["relaxed"]["iterations"] <= relax.RELAX_MAX_ITER
+        assert d["iterations"] > d["relaxed"]["iterations"]          # both passes counted
+    # measured: 2.54 -> 2.32 cm
+    assert _error_cm(light, truth) < _error_cm(firm, truth) - 0.1
+
+
+def test_a_relaxed_pass_that_does_not_converge_keeps_the_firm_motion(walk, monkeypatch):
+    capture, truth, out = walk
+    firm, _ = out[None]
+    monkeypatch.setattr(relax, "RELAX_MAX_ITER", 1)
+    log = Log()
+    kr = make_scene("walk", keyframes=2)[3]
+    a = interpolate(capture, kr, log, pr.Settings()).actors[0]
+    assert a.diagnostics["status"] == "converged"
+    for d in a.diagnostics["segments"]:
+        assert not d["relaxed"]["kept"] and d["relaxed"]["status"] == "not_converged"
+    assert np.allclose(a.dof_values, firm.dof_values, atol=1e-9)
+    assert any("firm pull's motion is kept" in t and "frames 1.." in t for _, t in log.messages)
