@@ -30,7 +30,9 @@ from .problem import firm_settings
 __all__ = ["relaxing", "firm_problem", "solve_relaxed", "relaxed_ipopt_options", "RELAX_MAX_ITER"]
 
 # A relaxed re-solve starts at the firm optimum; one that needs more than this is
-# wandering (CMU 01_01's last segment, seed 2: 150 iterations, 13 s, not converged).
+# wandering (measured with a first version that relaxed after the loosening: CMU 01_01's
+# last segment of table 1, seed 2, stopped at 150 iterations after 13 s, not converged;
+# the DeepMimic walk on exact tracks converges in neither 40 nor 60).
 RELAX_MAX_ITER = 40
 
 
