@@ -82,7 +82,10 @@ def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocit
         the firm pass itself failed or was cancelled).  ``stats["relaxed"]``
         says whether the relaxed pass was kept, its status, iterations and
         time; a kept solution's ``iterations`` and ``seconds`` count both
-        passes and it carries the firm pass's other ``stats``.
+        passes and it carries the firm pass's other ``stats``.  A firm solution
+        returned keeps the firm program's ``stats["objective"]``, which is
+        higher than the light program's at the same motion (the "auto" start
+        compares objectives: such a segment loses a tie).
     """
     from .transcription import solve_segment
     if not relaxing(prob.settings):
