@@ -26,7 +26,7 @@ def walk():
     for w in (None, pr.Settings().swing_prior_weight):
         log = Log()
         out[w] = (interpolate(capture, kr, log, pr.Settings(swing_prior_weight=w)).actors[0], log)
-    return capture, truth, out
+    return capture, truth, kr, out
 
 
 def _error_cm(actor, truth):
@@ -59,7 +59,7 @@ def test_relaxing_needs_the_images_and_a_lighter_pull():
 
 
 def test_the_relaxed_swing_comes_nearer_the_walk(walk):
-    _, truth, out = walk
+    _, truth, _, out = walk
     firm, _ = out[None]
     light, _ = out[pr.Settings().swing_prior_weight]
     assert firm.diagnostics["status"] == light.diagnostics["status"] == "converged"
@@ -73,11 +73,10 @@ def test_the_relaxed_swing_comes_nearer_the_walk(walk):
 
 
 def test_a_relaxed_pass_that_does_not_converge_keeps_the_firm_motion(walk, monkeypatch):
-    capture, truth, out = walk
+    capture, _, kr, out = walk
     firm, _ = out[None]
     monkeypatch.setattr(relax, "RELAX_MAX_ITER", 1)
     log = Log()
-    kr = make_scene("walk", keyframes=2)[3]
     a = interpolate(capture, kr, log, pr.Settings()).actors[0]
     assert a.diagnostics["status"] == "converged"
     for d in a.diagnostics["segments"]:
