@@ -28,6 +28,7 @@ import time
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg.blas import dsyrk as _syrk
 
 from .. import names
 from ..skeleton.definition import N_DOFS
@@ -150,7 +151,9 @@ class Oracle:
         self.image_curvature = False
         self._Hfk = None
         self._T = self._T0 = None
-        self._H = self._H_img = None
+        self._zg = {}
+        self._jc = None
+        self._H = None
         self.root_curvature = root_curvature
         self._contact_rows()
         self._quadratic()
@@ -393,6 +396,22 @@ class Oracle:
         H.eliminate_zeros()
         self.H_const = H.tocoo()
 
+    def reweight_prior(self, settings):
+        """Pull to the key poses' interpolation with ``settings``' weights (``prior_weights``)
+        from now on: the value, gradient and constant Hessian.  False, and nothing changed,
+        when the constant Hessian's pattern would change (a weight of zero)."""
+        old = self.H_const, self.w_prior, self.s
+        self.w_prior = prior_weights(settings)
+        self._quadratic()
+        H = self.H_const
+        if not (H.nnz == old[0].nnz and np.array_equal(H.row, old[0].row)
+                and np.array_equal(H.col, old[0].col)):
+            self.H_const, self.w_prior, self.s = old
+            return False
+        self.s = settings
+        self.hc_val = H.data[H.row <= H.col]
+        return True
+
     def _key_prior(self):
         """Soft key poses: ``(A x - b)^T W (A x - b)``, the poses at the keyframes
         (``A x``, linear in the controls) against the keyframe stage's (``b``)."""
@@ -557,12 +576,16 @@ class Oracle:
         pair = pair & (xa >= 0) & (xb >= 0) & (xa <= xb)
         ht, ha, hb = np.nonzero(pair)
         self.h_t, self.h_a, self.h_b = ht, ha, hb
-        # the same entries as flat indices into the C-ordered (n, W, W): one take, no 3-index gather
-        self.h_flat = (ht * W + ha) * W + hb
-        # the entries between two controls, and their flat indices into (n, Wc, Wc)
+        # the same entries as flat indices into the C-ordered (n, W, W), in its upper
+        # triangle (the torque term's syrk writes that one): one take, no 3-index gather
+        self.h_flat = (ht * W + np.minimum(ha, hb)) * W + np.maximum(ha, hb)
+        # the entries between two controls: their dofs' entry in a frame's (37, 37) q-space
+        # matrix and the product of their basis values
         Wc = lay.W_ctrl
         self.h_ctrl = np.flatnonzero((ha < Wc) & (hb < Wc))
-        self.h_flat_ctrl = (ht[self.h_ctrl] * Wc + ha[self.h_ctrl]) * Wc + hb[self.h_ctrl]
+        tc, ac, bc = ht[self.h_ctrl], ha[self.h_ctrl], hb[self.h_ctrl]
+        self.hq_flat = (tc * N_D + lay.w_dof[tc, ac]) * N_D + lay.w_dof[tc, bc]
+        self.hq_coef = lay.w_b[0][tc, ac] * lay.w_b[0][tc, bc]
         hr = lay.win_x[ht, ha]
         hc = lay.win_x[ht, hb]
         Hc = self.H_const
@@ -676,10 +699,39 @@ class Oracle:
         return self._T, self._T0
 
     def _z_to_window(self, Jz):
-        """(n, m, nz) -> (n, m, W)."""
-        T = self._window_maps()[0]
-        ctrl = np.matmul(Jz[:, :, :3 * N_D], T)
-        return np.concatenate([ctrl, Jz[:, :, self.lay.f_zloc]], axis=2)
+        """(n, m, nz) -> (n, m, W).
+
+        A control column is its dof's value, rate and acceleration columns of ``Jz``
+        times the basis there: three gathers, not a product with the mostly zero
+        dz/dx (measured on a 20-frame segment's torque Jacobian, 31 rows: 1.27 against
+        2.11 ms).  The frame maps' Jacobians are transposed views of (n, nz, m)
+        buffers; they are read in place.
+        """
+        n, m, nz = Jz.shape
+        raw = Jz.transpose(0, 2, 1)
+        inplace = raw.flags.c_contiguous
+        flat = raw.reshape(-1) if inplace else np.ascontiguousarray(Jz).reshape(-1)
+        key = (m, inplace)
+        idx = self._zg.get(key)
+        if idx is None:
+            lay = self.lay
+            t = np.arange(n)[:, None, None]
+            r = np.arange(m)[None, :, None]
+
+            def at(z):
+                return (t * nz + z) * m + r if inplace else (t * m + r) * nz + z
+            idx = self._zg[key] = ([at(s * N_D + lay.w_dof[:, None, :]) for s in range(3)],
+                                   at(np.asarray(lay.f_zloc)[None, None, :]))
+        ctrl, force = idx
+        Wc = self.lay.W_ctrl
+        wb = self.lay.w_b
+        out = np.empty((n, m, Wc + force.shape[2]))
+        o = out[:, :, :Wc]
+        np.multiply(flat.take(ctrl[0]), wb[0][:, None, :], out=o)
+        o += flat.take(ctrl[1]) * wb[1][:, None, :]
+        o += flat.take(ctrl[2]) * wb[2][:, None, :]
+        out[:, :, Wc:] = flat.take(force)
+        return out
 
     def _q_to_window(self, Jq):
         """(n, m, 37) with respect to q -> (n, m, W_ctrl)."""
@@ -789,20 +841,35 @@ class Oracle:
         data[self.jr_pos] = Jw[self.jr_t, self.jr_r, self.jr_a]
         if self.n_contact:
             val, w1, w2 = self._contact_rows_at(x, c)
-            JPw = self._q_to_window(c["J_P"]).reshape(self.n, 18, 3, self.lay.W_ctrl)
-            k, a = self.jc_k, self.jc_a
-            t = self.cr_t[k]
-            vals = np.einsum("ei,ei->e", w1[k], JPw[t, self.cr_j[k], :, a])
-            dist = self.cr_kind[k] == _DIST
-            if dist.any():
-                kk = k[dist]
-                vals[dist] += np.einsum("ei,ei->e", w2[kk], JPw[t[dist], self.cr_i2[kk], :, a[dist]])
-            data[self.jc_pos] = CONTACT_SCALE * vals
+            # an entry's point moves with its control as J_P's column of the control's dof
+            # times the basis: gathered per entry, not the whole windows (measured on a
+            # 20-frame segment: 1.3 ms for those)
+            JP = c["J_P"]
+            k = self.jc_k
+            t, d, b0, rows, dist, rows2 = self._contact_entries()
+            vals = np.einsum("ei,ei->e", w1[k], JP[t[:, None], rows, d[:, None]])
+            if len(dist):
+                vals[dist] += np.einsum("ei,ei->e", w2[k[dist]],
+                                        JP[t[dist, None], rows2, d[dist, None]])
+            data[self.jc_pos] = CONTACT_SCALE * b0 * vals
             if len(self.jt_k):
                 data[self.jt_pos] = CONTACT_SCALE * self._target_derivatives(x, c["P"])
         if self.n_key:
             data[self.jk_pos] = self.key_vals
         return data
+
+    def _contact_entries(self):
+        """Per contact Jacobian entry: its frame, the dof and basis value of its control,
+        its point's three rows of ``J_P``; the distance rows' entries and their second
+        point's rows."""
+        if self._jc is None:
+            k, a = self.jc_k, self.jc_a
+            t = self.cr_t[k]
+            xyz = np.arange(3)[None, :]
+            dist = np.flatnonzero(self.cr_kind[k] == _DIST)
+            self._jc = (t, self.lay.w_dof[t, a], self.lay.w_b[0][t, a], 3 * self.cr_j[k][:, None] + xyz,
+                        dist, 3 * self.cr_i2[k[dist]][:, None] + xyz)
+        return self._jc
 
     def _target_derivatives(self, x, P):
         T, T2, L = self._target_rows(x)
@@ -831,66 +898,91 @@ class Oracle:
         """Upper triangle of the Lagrangian's Hessian (``H_sp`` pattern)."""
         c = self.evaluate(x, True)
         t0 = time.perf_counter()
-        lay, n = self.lay, self.n
-        W = lay.win_x.shape[1]
-        Wc = lay.W_ctrl
-        exact_torque = self.root_curvature in ("both", "torque")
-        # H (n, W, W) and the image term's (n, Wc, Wc) are written into buffers kept across
-        # the calls: fresh, their 4-5 MB cost page faults at every iteration
-        H, H_img = self._hess_buffers()
-        if self.w_torque and not exact_torque:
-            Ju = self._z_to_window(c["J_u"])
-            Ju *= np.sqrt(2.0 * self.w_torque * lam_f)
-            np.matmul(Ju.transpose(0, 2, 1), Ju, out=H)
-        else:
-            H.fill(0.0)
-        Jp = self._q_to_window(c["J_proj"])
-        wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
-        np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp, out=H_img)
-        # second derivatives of the points (37 x 37 per frame) weighted by the image residuals
-        # (positive part) and, optionally, the contact multipliers
-        Hq = None
-        if self.image_curvature and lam_f:
-            Hq = self._image_curvature(c, lam_f)
-        if self.n_contact and self.contact_curvature:
-            lamP = self._contact_lambda(x, c, CONTACT_SCALE * lam_g[6 * n:6 * n + self.n_contact])
-            if np.any(lamP):
-                Hc = self._point_hessian(c, lamP)
-                Hq = Hc if Hq is None else Hq + Hc
-        if Hq is not None:
-            T0 = self._window_maps()[1]
-            Hq = np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
         if self.root_curvature == "none":
-            # the terms are summed at the pattern's entries only (a quarter of the windows'),
-            # in the same order as over the whole windows: torque + image (+ curvature)
-            vals = H.reshape(-1).take(self.h_flat)
-            ctrl = self.h_ctrl
-            vals[ctrl] += H_img.reshape(-1).take(self.h_flat_ctrl)
-            if Hq is not None:
-                vals[ctrl] += Hq.reshape(-1).take(self.h_flat_ctrl)
+            vals = self._gauss_newton_entries(c, x, lam_f, lam_g)
         else:
-            H[:, :Wc, :Wc] += H_img
-            if Hq is not None:
-                H[:, :Wc, :Wc] += Hq
-            Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
-            lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T
-            Hz = np.asarray(Hr.map(n)(c["Z"], *self.consts, self.cam, lr, lam_f * self.w_torque))
-            H += self._zz_to_window(Hz.reshape(lay.nz, n, lay.nz).transpose(1, 0, 2))
-            vals = H.reshape(-1).take(self.h_flat)
+            vals = self._whole_window_entries(c, x, lam_f, lam_g)
         data = np.bincount(self.h_pos, weights=vals, minlength=self.H_sp.nnz)
         data[self.hc_pos] += lam_f * self.hc_val
         self.n_eval["hessian"] += 1
         self.t_eval["hessian"] += time.perf_counter() - t0
         return data
 
-    def _hess_buffers(self):
-        """The per-frame window Hessians (n, W, W) and the image term's (n, Wc, Wc), reused."""
+    def _gauss_newton_entries(self, c, x, lam_f, lam_g):
+        """The Gauss-Newton Hessian at the pattern's window entries (``h_flat`` order).
+
+        The torque term per frame is one BLAS ``syrk`` (the upper triangle only) into a
+        buffer kept across the calls (fresh, its 4 MB cost page faults at every
+        iteration).  The image term and the points' curvature act on q alone: they are
+        summed per frame in q (37 x 37) and spread to the window entries by the basis
+        products, the spline's chain rule entry by entry (measured on a 20-frame
+        segment: 0.5 against 3.2 ms for the window products; the torque term 0.9
+        against 2.4 ms).
+        """
+        if self.w_torque:
+            H = self._hess_buffer()
+            Ju = self._z_to_window(c["J_u"])
+            alpha = 2.0 * self.w_torque * lam_f
+            for t in range(self.n):
+                # C-ordered H[t]'s upper triangle is the lower one of its Fortran view
+                _syrk(alpha, Ju[t].T, c=H[t].T, overwrite_c=1, lower=1)
+            vals = H.reshape(-1).take(self.h_flat)
+        else:
+            vals = np.zeros(len(self.h_flat))
+        Jq = c["J_proj"]
+        wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
+        A = np.matmul(Jq.transpose(0, 2, 1), wimg[:, :, None] * Jq)
+        Hq = self._q_curvature(c, x, lam_f, lam_g)
+        if Hq is not None:
+            A += Hq
+        vals[self.h_ctrl] += A.reshape(-1).take(self.hq_flat) * self.hq_coef
+        return vals
+
+    def _q_curvature(self, c, x, lam_f, lam_g):
+        """Second derivatives of the points (37 x 37 per frame) weighted by the image
+        residuals (positive part) and, optionally, the contact multipliers; or None."""
+        Hq = None
+        if self.image_curvature and lam_f:
+            Hq = self._image_curvature(c, lam_f)
+        if self.n_contact and self.contact_curvature:
+            n = self.n
+            lamP = self._contact_lambda(x, c, CONTACT_SCALE * lam_g[6 * n:6 * n + self.n_contact])
+            if np.any(lamP):
+                Hc = self._point_hessian(c, lamP)
+                Hq = Hc if Hq is None else Hq + Hc
+        return Hq
+
+    def _whole_window_entries(self, c, x, lam_f, lam_g):
+        """The diagnostic exact root-row / torque curvature: whole windows (slow)."""
+        lay, n = self.lay, self.n
+        Wc = lay.W_ctrl
+        exact_torque = self.root_curvature in ("both", "torque")
+        W = lay.win_x.shape[1]
+        if self.w_torque and not exact_torque:
+            Ju = self._z_to_window(c["J_u"])
+            Ju *= np.sqrt(2.0 * self.w_torque * lam_f)
+            H = np.matmul(Ju.transpose(0, 2, 1), Ju)
+        else:
+            H = np.zeros((n, W, W))
+        Jp = self._q_to_window(c["J_proj"])
+        wimg = lam_f * np.repeat(c["img_w"], 2, axis=1)
+        H[:, :Wc, :Wc] += np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp)
+        Hq = self._q_curvature(c, x, lam_f, lam_g)
+        if Hq is not None:
+            T0 = self._window_maps()[1]
+            H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
+        Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
+        lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T
+        Hz = np.asarray(Hr.map(n)(c["Z"], *self.consts, self.cam, lr, lam_f * self.w_torque))
+        H += self._zz_to_window(Hz.reshape(lay.nz, n, lay.nz).transpose(1, 0, 2))
+        return H.reshape(-1).take(self.h_flat)
+
+    def _hess_buffer(self):
+        """The per-frame window Hessians (n, W, W) of the torque term, reused."""
         if self._H is None:
-            lay = self.lay
-            W = lay.win_x.shape[1]
+            W = self.lay.win_x.shape[1]
             self._H = np.empty((self.n, W, W))
-            self._H_img = np.empty((self.n, lay.W_ctrl, lay.W_ctrl))
-        return self._H, self._H_img
+        return self._H
 
     def _point_hessian(self, c, lamP):
         """``sum_j lamP_j . d^2 P_j / dq^2`` per frame (n, 37, 37); ``lamP`` (n, 54)."""

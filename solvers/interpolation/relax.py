@@ -87,16 +87,19 @@ def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocit
         higher than the light program's at the same motion (the "auto" start
         compares objectives: such a segment loses a tie).
     """
-    from .transcription import solve_segment
+    from .transcription import SegmentProgram, solve_segment
     if not relaxing(prob.settings):
         return solve_segment(prob, seg, q_init=q_init, cancel=cancel, physics=physics,
                              end_velocities=end_velocities, ipopt_options=ipopt_options)
-    firm = solve_segment(firm_problem(prob), seg, q_init=q_init, cancel=cancel, physics=physics,
-                         end_velocities=end_velocities, ipopt_options=ipopt_options)
+    program = SegmentProgram(firm_problem(prob), seg, q_init=q_init, physics=physics,
+                             end_velocities=end_velocities)
+    firm = program.solve(cancel=cancel, ipopt_options=ipopt_options)
     if firm.status != "converged":
         return firm
-    light = solve_segment(prob, seg, cancel=cancel, physics=physics, x_init=firm.x,
-                          end_velocities=end_velocities, ipopt_options=relaxed_ipopt_options())
+    # the same program with the light pull, not built again
+    if not program.reweight(prob.settings):
+        program = SegmentProgram(prob, seg, q_init=q_init, physics=physics, end_velocities=end_velocities)
+    light = program.solve(x_init=firm.x, cancel=cancel, ipopt_options=relaxed_ipopt_options())
     if light.status == "cancelled":
         return light
     note = {"kept": light.status == "converged", "status": light.status,

@@ -38,7 +38,7 @@ from .layout import Layout, bounds, initial_guess
 from .oracle import CONTACT_SCALE, Oracle
 from ..blas_threads import single_threaded_blas
 
-__all__ = ["solve_segment", "SegmentSolution", "initial_forces", "IPOPT_SUCCESS"]
+__all__ = ["solve_segment", "SegmentProgram", "SegmentSolution", "initial_forces", "IPOPT_SUCCESS"]
 
 N_D = N_DOFS
 
@@ -249,131 +249,200 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
     -------
     SegmentSolution
     """
-    import casadi as ca
-    # casadi is imported by now: the first segment of a process finds every OpenBLAS
-    single_threaded_blas()
-    t_start = time.perf_counter()
-    s = prob.settings
-    lay = Layout(seg, prob.dt, s)
-    ipopt_options = dict(ipopt_options or {})
-    orc = Oracle(prob, seg, lay, physics=physics, root_curvature=root_curvature)
-    orc.contact_curvature = ipopt_options.pop("contact_curvature", orc.contact_curvature)
-    # the image term's residual curvature: "auto" (the default) switches it on at the first
-    # iteration the objective rises (see _CurvatureSwitch), True from the start, False never
-    curvature = ipopt_options.pop("image_curvature", IMAGE_CURVATURE)
-    if curvature not in (True, False, "auto", 0, 1):
-        raise ValueError(f"image_curvature: expected True, False or 'auto', got {curvature!r}")
-    orc.image_curvature = curvature is True or curvature == 1
-    x0 = initial_guess(prob, seg, lay, q_init)
-    orc.x_target0 = x0[lay.n_ctrl + lay.n_force:].copy()
-    if x_init is not None:
-        x0 = np.array(x_init, float, copy=True)
-    elif physics:
-        initial_forces(orc, x0)
-    lbx, ubx = bounds(seg, lay)
-    for end, v in enumerate(end_velocities):
-        if v is not None:
-            fix_end_velocity(lay, seg, x0, lbx, ubx, end, v)
-    lbg = np.zeros(orc.ng)
-    ubg = np.zeros(orc.ng)
-    ubg[6 * seg.n + orc.above_rows] = np.inf            # soles above the floor: inequalities
-    if not physics:
-        lbg[:6 * seg.n] = -np.inf
-        ubg[:6 * seg.n] = np.inf
-        lbx[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
-        ubx[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
-        x0[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
-    CB = _callback_class()
-    nx, ng = lay.nx, orc.ng
-    spx = ca.Sparsity.dense(nx, 1)
-    sp0 = ca.Sparsity(0, 0)
-    sp1 = ca.Sparsity.dense(1, 1)
-    spg = ca.Sparsity.dense(ng, 1)
-    spJ = _casadi_sparsity(orc.J_sp)
-    spH = _casadi_sparsity(orc.H_sp)
+    program = SegmentProgram(prob, seg, q_init=q_init, physics=physics, root_curvature=root_curvature,
+                             end_velocities=end_velocities)
+    return program.solve(x_init=x_init, cancel=cancel, ipopt_options=ipopt_options)
 
-    # IPOPT works on y = x / scale: the Gauss-Newton Hessian at the start has a unit
-    # diagonal, so metres of root travel and fractions of body weight weigh alike (the
-    # diagonal spans 1e-3..1e6 unscaled, enough for MUMPS to misjudge the inertia).
-    scale = variable_scaling(orc, x0, lam_g0=np.zeros(orc.ng))
-    Jc = np.repeat(np.arange(orc.J_sp.shape[1]), np.diff(orc.J_sp.indptr))
-    Hc = np.repeat(np.arange(orc.H_sp.shape[1]), np.diff(orc.H_sp.indptr))
-    j_scale = scale[Jc]
-    h_scale = scale[orc.H_sp.indices] * scale[Hc]
 
-    def f_cb(y, p, wanted):
-        return [orc.f(y * scale)]
+class SegmentProgram:
+    """One segment's program, built once and solved one or more times.
 
-    def g_cb(y, p, wanted):
-        return [orc.g(y * scale)]
+    The layout, the oracle (its sparsity patterns and constant terms), the bounds
+    and the start are built here; :meth:`solve` runs IPOPT from the start or from a
+    given vector.  ``relax.solve_relaxed`` solves the program twice, the second time
+    with a lighter pull on the swing (:meth:`reweight`), without building it again
+    (measured on a 20-frame segment: the set-up is a quarter of a 3-iteration
+    re-solve).  Arguments as :func:`solve_segment`.
+    """
 
-    # IPOPT asks grad_f and jac_g for the derivatives only (the values come from f and g)
-    def gf_cb(y, p, wanted):
-        x = y * scale
-        gr = orc.gradient(x) * scale if wanted[1] else None
-        return [orc.f(x) if wanted[0] else None, gr]
+    def __init__(self, prob, seg, q_init=None, physics=True, root_curvature="none",
+                 end_velocities=(None, None)):
+        import casadi  # noqa: F401  (BLAS threads are found once casadi is loaded)
+        # casadi is imported by now: the first segment of a process finds every OpenBLAS
+        single_threaded_blas()
+        t_start = time.perf_counter()
+        self.prob, self.seg, self.physics = prob, seg, physics
+        self.end_velocities = end_velocities
+        lay = self.lay = Layout(seg, prob.dt, prob.settings)
+        orc = self.orc = Oracle(prob, seg, lay, physics=physics, root_curvature=root_curvature)
+        x0 = initial_guess(prob, seg, lay, q_init)
+        orc.x_target0 = x0[lay.n_ctrl + lay.n_force:].copy()
+        self._x_guess = x0
+        self._forces_done = False
+        self.lbg = np.zeros(orc.ng)
+        self.ubg = np.zeros(orc.ng)
+        self.ubg[6 * seg.n + orc.above_rows] = np.inf            # soles above the floor: inequalities
+        if not physics:
+            self.lbg[:6 * seg.n] = -np.inf
+            self.ubg[:6 * seg.n] = np.inf
+        self.build_seconds = time.perf_counter() - t_start
 
-    def jg_cb(y, p, wanted):
-        x = y * scale
-        data = None
-        if wanted[1]:
-            data = orc.jacobian(x)
-            data *= j_scale
-        return [orc.g(x) if wanted[0] else None, data]
+    def reweight(self, settings):
+        """Solve next with ``settings``, which may differ from the program's in the pull
+        on the key poses' interpolation alone (``prior_weight``, ``swing_prior_weight``,
+        ``out_of_plane_prior_weight``).  False (and the program unchanged) when the new
+        weights would change the Hessian's pattern (a weight of zero): build a new
+        program then."""
+        from dataclasses import replace
+        keep = ("prior_weight", "swing_prior_weight", "out_of_plane_prior_weight")
+        if replace(settings, **{k: getattr(self.prob.settings, k) for k in keep}) != self.prob.settings:
+            raise ValueError("reweight: only the prior weights may change")
+        if not self.orc.reweight_prior(settings):
+            return False
+        self.prob = replace(self.prob, settings=settings)
+        return True
 
-    def h_cb(y, p, lf, lg, wanted):
-        data = orc.hess(y * scale, float(lf[0]), lg)
-        data *= h_scale
-        return [data]
+    def _start(self, x_init):
+        lay, seg = self.lay, self.seg
+        if x_init is not None:
+            x0 = np.array(x_init, float, copy=True)
+        else:
+            if self.physics and not self._forces_done:
+                initial_forces(self.orc, self._x_guess)
+                self._forces_done = True
+            x0 = self._x_guess.copy()
+        lbx, ubx = bounds(seg, lay)
+        for end, v in enumerate(self.end_velocities):
+            if v is not None:
+                fix_end_velocity(lay, seg, x0, lbx, ubx, end, v)
+        if not self.physics:
+            lbx[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
+            ubx[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
+            x0[lay.n_ctrl:lay.n_ctrl + lay.n_force] = 0.0
+        return x0, lbx, ubx
 
-    cbs = [CB("f", f_cb, [spx, sp0], [sp1]), CB("g", g_cb, [spx, sp0], [spg]),
-           CB("grad_f", gf_cb, [spx, sp0], [sp1, spx]), CB("jac_g", jg_cb, [spx, sp0], [spg, spJ]),
-           CB("hess_lag", h_cb, [spx, sp0, sp1, spg], [spH])]
-    it_count = [0]
-    stopped = [False]
-    switch = _CurvatureSwitch(orc, lbg, ubg, s.constraint_tol) if curvature == "auto" else None
+    def solve(self, x_init=None, cancel=None, ipopt_options=None):
+        """Run IPOPT from the start (or ``x_init``); see :func:`solve_segment`.
 
-    def iter_cb(y, f, g, *rest, wanted=None):
-        it_count[0] += 1
-        if switch is not None:
-            switch(float(f[0]), g)
-        if cancel is not None and cancel():
-            stopped[0] = True
-            return [1.0]
-        return [0.0]
+        Returns
+        -------
+        SegmentSolution
+            Its ``seconds`` count this solve (the first one also the program's
+            building).
+        """
+        import casadi as ca
+        t_start = time.perf_counter()
+        if getattr(self, "_solved", False):
+            t_build = 0.0
+        else:
+            t_build, self._solved = self.build_seconds, True
+        prob, seg, lay, orc, physics = self.prob, self.seg, self.lay, self.orc, self.physics
+        s = prob.settings
+        ipopt_options = dict(ipopt_options or {})
+        orc.n_eval = dict.fromkeys(orc.n_eval, 0)
+        orc.t_eval = dict.fromkeys(orc.t_eval, 0.0)
+        orc.contact_curvature = ipopt_options.pop("contact_curvature", False)
+        # the image term's residual curvature: "auto" (the default) switches it on at the first
+        # iteration the objective rises (see _CurvatureSwitch), True from the start, False never
+        curvature = ipopt_options.pop("image_curvature", IMAGE_CURVATURE)
+        if curvature not in (True, False, "auto", 0, 1):
+            raise ValueError(f"image_curvature: expected True, False or 'auto', got {curvature!r}")
+        orc.image_curvature = curvature is True or curvature == 1
+        x0, lbx, ubx = self._start(x_init)
+        lbg, ubg = self.lbg, self.ubg
+        CB = _callback_class()
+        nx, ng = lay.nx, orc.ng
+        spx = ca.Sparsity.dense(nx, 1)
+        sp0 = ca.Sparsity(0, 0)
+        sp1 = ca.Sparsity.dense(1, 1)
+        spg = ca.Sparsity.dense(ng, 1)
+        if getattr(self, "_sp", None) is None:
+            self._sp = (_casadi_sparsity(orc.J_sp), _casadi_sparsity(orc.H_sp))
+        spJ, spH = self._sp
 
-    sp_out = [spx, sp1, spg, ca.Sparsity.dense(nx, 1), spg, sp0]
-    itcb = CB("iteration", iter_cb, sp_out, [sp1])
-    X = ca.MX.sym("x", nx)
-    nlp = {"x": X, "f": cbs[0](X, ca.MX(0, 0)), "g": cbs[1](X, ca.MX(0, 0))}
-    # With a Gauss-Newton Hessian the iterates reach the optimum long before the dual
-    # infeasibility certifies it: stop once the objective has settled (relative change
-    # below objective_tol for three iterations) with the constraints met.
-    ip = {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iter), "tol": float(s.tol),
-          "mu_strategy": "adaptive", "linear_solver": "mumps",
-          "constr_viol_tol": float(s.constraint_tol),
-          "acceptable_tol": 1e9, "acceptable_dual_inf_tol": 1e10,
-          "acceptable_constr_viol_tol": float(s.constraint_tol),
-          "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": float(s.objective_tol),
-          "acceptable_iter": 3}
-    if s.hessian == "limited-memory":
-        ip["hessian_approximation"] = "limited-memory"
-    else:
-        ip["hessian_approximation"] = "exact"
-    ip.update(ipopt_options or {})
-    opts = {"no_nlp_grad": True, "grad_f": cbs[2], "jac_g": cbs[3], "print_time": False,
-            "iteration_callback": itcb, "ipopt": ip}
-    if ip["hessian_approximation"] == "exact":
-        opts["hess_lag"] = cbs[4]
-    solver = ca.nlpsol(f"segment{seg.index}", "ipopt", nlp, opts)
-    t_setup = time.perf_counter() - t_start
-    res = solver(x0=x0 / scale, lbx=lbx / scale, ubx=ubx / scale, lbg=lbg, ubg=ubg)
-    stats = solver.stats()
-    x = np.asarray(res["x"], float).ravel() * scale
-    sol = _finish(prob, seg, lay, orc, x, stats, stopped[0], it_count[0], t_start, t_setup, physics)
-    sol.stats["image_curvature_from"] = (0 if curvature is True or curvature == 1 else
-                                         None if switch is None else switch.since)
-    return sol
+        # IPOPT works on y = x / scale: the Gauss-Newton Hessian at the start has a unit
+        # diagonal, so metres of root travel and fractions of body weight weigh alike (the
+        # diagonal spans 1e-3..1e6 unscaled, enough for MUMPS to misjudge the inertia).
+        scale = variable_scaling(orc, x0, lam_g0=np.zeros(orc.ng))
+        Jc = np.repeat(np.arange(orc.J_sp.shape[1]), np.diff(orc.J_sp.indptr))
+        Hc = np.repeat(np.arange(orc.H_sp.shape[1]), np.diff(orc.H_sp.indptr))
+        j_scale = scale[Jc]
+        h_scale = scale[orc.H_sp.indices] * scale[Hc]
+
+        def f_cb(y, p, wanted):
+            return [orc.f(y * scale)]
+
+        def g_cb(y, p, wanted):
+            return [orc.g(y * scale)]
+
+        # IPOPT asks grad_f and jac_g for the derivatives only (the values come from f and g)
+        def gf_cb(y, p, wanted):
+            x = y * scale
+            gr = orc.gradient(x) * scale if wanted[1] else None
+            return [orc.f(x) if wanted[0] else None, gr]
+
+        def jg_cb(y, p, wanted):
+            x = y * scale
+            data = None
+            if wanted[1]:
+                data = orc.jacobian(x)
+                data *= j_scale
+            return [orc.g(x) if wanted[0] else None, data]
+
+        def h_cb(y, p, lf, lg, wanted):
+            data = orc.hess(y * scale, float(lf[0]), lg)
+            data *= h_scale
+            return [data]
+
+        cbs = [CB("f", f_cb, [spx, sp0], [sp1]), CB("g", g_cb, [spx, sp0], [spg]),
+               CB("grad_f", gf_cb, [spx, sp0], [sp1, spx]), CB("jac_g", jg_cb, [spx, sp0], [spg, spJ]),
+               CB("hess_lag", h_cb, [spx, sp0, sp1, spg], [spH])]
+        it_count = [0]
+        stopped = [False]
+        switch = _CurvatureSwitch(orc, lbg, ubg, s.constraint_tol) if curvature == "auto" else None
+
+        def iter_cb(y, f, g, *rest, wanted=None):
+            it_count[0] += 1
+            if switch is not None:
+                switch(float(f[0]), g)
+            if cancel is not None and cancel():
+                stopped[0] = True
+                return [1.0]
+            return [0.0]
+
+        sp_out = [spx, sp1, spg, ca.Sparsity.dense(nx, 1), spg, sp0]
+        itcb = CB("iteration", iter_cb, sp_out, [sp1])
+        X = ca.MX.sym("x", nx)
+        nlp = {"x": X, "f": cbs[0](X, ca.MX(0, 0)), "g": cbs[1](X, ca.MX(0, 0))}
+        # With a Gauss-Newton Hessian the iterates reach the optimum long before the dual
+        # infeasibility certifies it: stop once the objective has settled (relative change
+        # below objective_tol for three iterations) with the constraints met.
+        ip = {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iter), "tol": float(s.tol),
+              "mu_strategy": "adaptive", "linear_solver": "mumps",
+              "constr_viol_tol": float(s.constraint_tol),
+              "acceptable_tol": 1e9, "acceptable_dual_inf_tol": 1e10,
+              "acceptable_constr_viol_tol": float(s.constraint_tol),
+              "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": float(s.objective_tol),
+              "acceptable_iter": 3}
+        if s.hessian == "limited-memory":
+            ip["hessian_approximation"] = "limited-memory"
+        else:
+            ip["hessian_approximation"] = "exact"
+        ip.update(ipopt_options or {})
+        opts = {"no_nlp_grad": True, "grad_f": cbs[2], "jac_g": cbs[3], "print_time": False,
+                "iteration_callback": itcb, "ipopt": ip}
+        if ip["hessian_approximation"] == "exact":
+            opts["hess_lag"] = cbs[4]
+        solver = ca.nlpsol(f"segment{seg.index}", "ipopt", nlp, opts)
+        t_setup = time.perf_counter() - t_start + t_build
+        res = solver(x0=x0 / scale, lbx=lbx / scale, ubx=ubx / scale, lbg=lbg, ubg=ubg)
+        stats = solver.stats()
+        x = np.asarray(res["x"], float).ravel() * scale
+        sol = _finish(prob, seg, lay, orc, x, stats, stopped[0], it_count[0], t_start - t_build, t_setup,
+                      physics)
+        sol.stats["image_curvature_from"] = (0 if curvature is True or curvature == 1 else
+                                             None if switch is None else switch.since)
+        return sol
 
 
 def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup, physics):

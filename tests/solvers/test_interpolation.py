@@ -144,6 +144,45 @@ def test_program_derivatives_match_finite_differences():
         assert np.allclose(dg, J[:, i], atol=1e-5)
 
 
+def test_distance_and_fixed_contact_rows_match_finite_differences():
+    """The contact rows' Jacobian, gathered entry by entry, on a distance constraint (two
+    points, an unknown length) and a fixed contact (an unknown place), not only ground."""
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.layout import Layout, initial_guess
+    from solvers.interpolation.oracle import CONTACT_SCALE, Oracle
+    doc, _, _, _ = make_scene(keyframes=5)
+    doc = copy.deepcopy(doc)
+    doc["actors"][0]["contacts"] += [
+        {"kind": "distance", "points": ["wrist.L", "wrist.R"], "start": 1, "end": 12},
+        {"kind": "fixed", "point": "wrist.R", "start": 3, "end": 8}]
+    from solvers.interpolation.reference import keyframe_result_from_truth
+    capture = parse_capture(doc)
+    _, _, truth, _ = make_scene(keyframes=5)
+    kr = keyframe_result_from_truth(capture, truth)
+    prob = pr.build_problem(capture, kr, "athlete")
+    seg = prob.segment(0)
+    assert seg.distance and seg.fixed
+    lay = Layout(seg, prob.dt, prob.settings)
+    orc = Oracle(prob, seg, lay)
+    x = initial_guess(prob, seg, lay)
+    x = x + np.random.default_rng(4).normal(size=x.size) * 1e-3
+    _, jd = orc.jac_g(x)
+    J = orc.J_sp.copy()
+    J.data = jd
+    J = J.toarray()
+    rows = slice(6 * seg.n, 6 * seg.n + orc.n_contact)
+    dist_rows = 6 * seg.n + np.flatnonzero(orc.cr_kind == 3)
+    assert len(dist_rows) and np.abs(J[dist_rows, :lay.n_ctrl]).max() > 0
+    cols = np.concatenate([np.random.default_rng(5).choice(lay.n_ctrl, 40, replace=False),
+                           np.arange(lay.n_ctrl + lay.n_force, lay.nx)])
+    eps = 1e-6
+    for i in cols:
+        e = np.zeros_like(x)
+        e[i] = eps
+        dg = (orc.g(x + e) - orc.g(x - e)) / (2 * eps)
+        assert np.allclose(dg[rows], J[rows, i], atol=1e-5 * CONTACT_SCALE), i
+
+
 def test_hessian_pattern_holds_every_gauss_newton_entry():
     from solvers.interpolation import problem as pr
     from solvers.interpolation.layout import Layout, initial_guess

@@ -185,15 +185,17 @@ def _whole_window_hessian(orc, x, lam_f, lam_g):
 
 @pytest.mark.parametrize("curvature", ["none", "image", "image+contact"])
 def test_hessian_pattern_sums_equal_the_whole_window_sums(curvature):
-    """Summed at the pattern's entries only, in reused buffers, the Hessian is the
-    whole-window sum bit for bit (twice: the buffers hold the previous call's)."""
+    """Summed at the pattern's entries only (the torque term by syrk, the image term
+    and the curvature in q), in a reused buffer, the Hessian is the whole-window sum to
+    rounding (twice: the buffer holds the previous call's)."""
     orc, x = _oracle_at_start()
     orc.image_curvature = curvature != "none"
     orc.contact_curvature = curvature == "image+contact"
     lam_g = np.random.default_rng(2).normal(size=orc.ng)
     for lam_f in (1.0, 0.7):
         got = orc.hess(x, lam_f, lam_g)
-        assert np.array_equal(got, _whole_window_hessian(orc, x, lam_f, lam_g))
+        want = _whole_window_hessian(orc, x, lam_f, lam_g)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
 def test_derivatives_alone_equal_grad_f_and_jac_g():
