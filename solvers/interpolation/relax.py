@@ -59,7 +59,7 @@ def relaxed_ipopt_options():
     # one settled iteration ends it, not a warm re-solve's two: the relaxed pass moves little
     # (measured on the speed benchmark's 20-frame CMU segment: 4 -> 3 iterations, 0.30 -> 0.25 s,
     # table 1's walk, jump and run at seed 0 the same to 0.01 cm)
-    return dict(WARM_IPOPT, max_iter=RELAX_MAX_ITER, acceptable_iter=1)
+    return dict(WARM_IPOPT, max_iter=RELAX_MAX_ITER, acceptable_iter=1, bound_push=1e-6, bound_frac=1e-6)
 
 
 def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocities=(None, None),
