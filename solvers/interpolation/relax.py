@@ -59,7 +59,10 @@ def relaxed_ipopt_options():
     # one settled iteration ends it, not a warm re-solve's two: the relaxed pass moves little
     # (measured on the speed benchmark's 20-frame CMU segment: 4 -> 3 iterations, 0.30 -> 0.25 s,
     # table 1's walk, jump and run at seed 0 the same to 0.01 cm)
-    return dict(WARM_IPOPT, max_iter=RELAX_MAX_ITER, acceptable_iter=1, bound_push=1e-6, bound_frac=1e-6)
+    # (WARM_IPOPT's bound push of 1e-6 keeps the firm solution feasible: with IPOPT's 1e-2
+    # the relaxed pass of CMU 01_01's last segment in table 1, seed 0, started 3e-2 off its
+    # constraints and wandered for 40 iterations; now it converges in 18)
+    return dict(WARM_IPOPT, max_iter=RELAX_MAX_ITER, acceptable_iter=1)
 
 
 def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocities=(None, None),

@@ -53,7 +53,12 @@ G = 9.81
 # Two settled iterations instead of three end it (measured on the refine benchmark's
 # drag, 21 frames: 10 -> 9 iterations, 0.437 -> 0.387 s in one process, the motion
 # within 3e-4 rad of the three-iteration one; one iteration: 9e-4 rad, 0.368 s).
-WARM_IPOPT = {"mu_init": 1e-3, "bound_mult_init_method": "mu-based", "acceptable_iter": 2}
+# The start is kept where it is: IPOPT moves a start at its bounds (forces at zero,
+# joints at their limits) inside by bound_push / bound_frac, 1e-2 by default, which left
+# the constraints violated by up to 3e-2 at a relaxed pass's start (measured, session 14:
+# the drag 11 -> 8 iterations; table 1 with estimated key poses the same to 0.01 cm).
+WARM_IPOPT = {"mu_init": 1e-3, "bound_mult_init_method": "mu-based", "acceptable_iter": 2,
+              "bound_push": 1e-6, "bound_frac": 1e-6}
 # Single-frame key-pose fit: pixel noise, pull to the previous pose (rad, m), and
 # how firmly a ground contact keeps its place (m).
 _FIT_NOISE_PX = 2.0
