@@ -24,6 +24,7 @@ from ..skeleton.definition import N_DOFS
 from . import framemodel
 from .oracle import point_hessian_function
 from .relax import solve_relaxed
+from .resolve import WARM_IPOPT
 from .transcription import solve_segment
 
 __all__ = ["solve_segments", "default_workers"]
@@ -155,7 +156,7 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
     jobs = []
     for i in range(n):
         ends = (v_keys[i - 1] if i > 0 else None, v_keys[i] if i < n - 1 else None)
-        jobs.append((i, (physics, None, first[i].x, ends)))
+        jobs.append((i, (physics, None, first[i].x, ends, dict(WARM_IPOPT))))
     final = _run(prob, jobs, workers, log.sub(0.6, 1.0), " (continuity)")
     for a, b in zip(first, final):
         b.stats["pass1"] = {"iterations": a.iterations, "seconds": round(a.seconds, 3),
