@@ -381,6 +381,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
             seg_diags[-1]["relaxed"] = sol.stats["relaxed"]
         if "refit" in sol.stats:        # its first pass, and how far its start's key pose moved
             seg_diags[-1]["refit"] = sol.stats["refit"]
+        if "start" in sol.stats:        # solved again from the images' start ("auto"), kept or not
+            seg_diags[-1]["start"] = sol.stats["start"]
     status, message = CONVERGED, ""
     bad = [d for d in seg_diags if d["status"] != CONVERGED]
     if bad:

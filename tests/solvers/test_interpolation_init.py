@@ -154,3 +154,8 @@ def test_run_of_table_1_improves():
     assert results["auto"]["reprojection_px_mean"] < results["linear"]["reprojection_px_mean"] - 1.0
     assert errors["auto"] < errors["linear"] - 5.0, errors
     assert errors["auto"] < 12.0, errors
+    # the diagnostics say the segment was solved again from the images' start, and kept
+    start = results["auto"]["segments"][0]["start"]
+    assert start["kept"] == "propagated" and start["propagated"]["status"] == "converged"
+    assert start["propagated"]["objective"] < start["linear"]["objective"]
+    assert "start" not in results["linear"]["segments"][0]
