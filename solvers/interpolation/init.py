@@ -149,7 +149,10 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
 def _solve_auto(prob, log, physics, solve):
     """The ``"auto"`` start of :func:`solve_with_start`."""
     from .relax import solve_relaxed
-    solutions = solve(prob, log, physics=physics)
+    from .transcription import STALL_ITERATIONS
+    # a cycling solve is stopped early: it is solved again from the images' start below
+    retry = prob.settings.image_weight > 0
+    solutions = solve(prob, log, physics=physics, stall_iterations=STALL_ITERATIONS if retry else None)
     limit = RESOLVE_PX_FACTOR * float(prob.settings.noise_px)
     # converged far from the images (a wrong basin), or stopped short: try the other start
     poor = [k for k, sol in enumerate(solutions)

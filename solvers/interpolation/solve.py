@@ -88,7 +88,7 @@ def _warm_functions(prob):
     point_hessian_function()
 
 
-def solve_segments(prob, log, physics=True, q_init=None, workers=None):
+def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_iterations=None):
     """Solve every segment of ``prob``, then make the velocities continuous.
 
     Pass 1 solves the segments independently (in parallel); with
@@ -112,6 +112,11 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
         Starting motion over all frames (default: linear interpolation).
     workers : int, optional
         Overrides ``prob.settings.workers``.
+    stall_iterations : int, optional
+        Pass 1 stops a segment's firm solve that has come no nearer its constraints
+        for this many iterations (``transcription.STALL_ITERATIONS``), as not
+        converged: for a caller that solves such segments again from another
+        start (the "auto" start, ``init.solve_with_start``).
 
     Returns
     -------
@@ -145,7 +150,8 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None):
 
     log.check_cancelled()
     _warm_functions(prob)
-    jobs = [(i, (physics, init_for(i))) for i in range(n)]
+    opts = None if stall_iterations is None else {"stall_iterations": int(stall_iterations)}
+    jobs = [(i, (physics, init_for(i), None, (None, None), opts)) for i in range(n)]
     first = _run(prob, jobs, workers, log.sub(*span1), "")
     if prob.settings.key_poses == "soft":
         return _hard_if_soft_failed(prob, first, physics, q_init, workers, log)

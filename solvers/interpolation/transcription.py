@@ -219,6 +219,34 @@ class _CurvatureSwitch:
         self.f_prev = f
 
 
+# A cold solve whose constraint violation has not come below its best for this many
+# iterations, while still far from feasible, is cycling: measured on the DeepMimic walk of
+# table 1 (seed 1, 38 frames), IPOPT repeated a six-iteration cycle at mu 0.1 from
+# iteration 20 to the 150 allowed (12 s), its best violation 8.8e-3 at iteration 12; the
+# "auto" start's retry from the images' start then converged.  Off unless asked for
+# (``ipopt_options["stall_iterations"]``): only where such a retry follows.
+STALL_ITERATIONS = 30
+
+
+class _StallWatch:
+    """True once the constraint violation has not improved on its best (by 1 %) for
+    ``iterations`` iterations while above ``limit``."""
+
+    def __init__(self, lbg, ubg, limit, iterations):
+        self.lbg, self.ubg, self.limit, self.iterations = lbg, ubg, limit, int(iterations)
+        self.best = np.inf
+        self.since = 0
+
+    def __call__(self, g):
+        g = np.asarray(g).ravel()
+        viol = max(float(np.max(self.lbg - g, initial=0.0)), float(np.max(g - self.ubg, initial=0.0)))
+        if viol < 0.99 * self.best:
+            self.best, self.since = viol, 0
+        else:
+            self.since += 1
+        return viol > self.limit and self.since >= self.iterations
+
+
 def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physics=True,
                   root_curvature="none", x_init=None, end_velocities=(None, None)):
     """Solve one segment's program.
@@ -348,6 +376,9 @@ class SegmentProgram:
         if curvature not in (True, False, "auto", 0, 1):
             raise ValueError(f"image_curvature: expected True, False or 'auto', got {curvature!r}")
         orc.image_curvature = curvature is True or curvature == 1
+        stall = ipopt_options.pop("stall_iterations", None)
+        if stall is not None and (isinstance(stall, bool) or int(stall) != stall or stall < 1):
+            raise ValueError(f"stall_iterations: expected a positive whole number or None, got {stall!r}")
         x0, lbx, ubx = self._start(x_init)
         lbg, ubg = self.lbg, self.ubg
         CB = _callback_class()
@@ -400,6 +431,8 @@ class SegmentProgram:
         it_count = [0]
         stopped = [False]
         switch = _CurvatureSwitch(orc, lbg, ubg, s.constraint_tol) if curvature == "auto" else None
+        watch = None if stall is None else _StallWatch(lbg, ubg, 10.0 * s.constraint_tol, stall)
+        stalled = [False]
 
         def iter_cb(y, f, g, *rest, wanted=None):
             it_count[0] += 1
@@ -407,6 +440,9 @@ class SegmentProgram:
                 switch(float(f[0]), g)
             if cancel is not None and cancel():
                 stopped[0] = True
+                return [1.0]
+            if watch is not None and watch(g):
+                stalled[0] = True
                 return [1.0]
             return [0.0]
 
@@ -439,13 +475,13 @@ class SegmentProgram:
         stats = solver.stats()
         x = np.asarray(res["x"], float).ravel() * scale
         sol = _finish(prob, seg, lay, orc, x, stats, stopped[0], it_count[0], t_start - t_build, t_setup,
-                      physics)
+                      physics, stalled=stall if stalled[0] else None)
         sol.stats["image_curvature_from"] = (0 if curvature is True or curvature == 1 else
                                              None if switch is None else switch.since)
         return sol
 
 
-def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup, physics):
+def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup, physics, stalled=None):
     s = prob.settings
     c = orc.evaluate(x)
     n = seg.n
@@ -471,6 +507,8 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
     key_viol = float(np.max(np.abs(kr))) if len(kr) else 0.0
     ok = (root_viol <= 2.0 * s.constraint_tol and contact_viol <= 2.0 * s.constraint_tol / CONTACT_SCALE
           and key_viol <= 1e-3)
+    if stalled:
+        ipopt_status = "Stalled"
     if stopped:
         status, message = "cancelled", "cancelled by the user"
     elif ipopt_status in IPOPT_SUCCESS and ok:
@@ -482,7 +520,8 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
                    "with no time to take off) or add a keyframe inside")
     else:
         status = "not_converged"
-        message = (f"frames {seg.frames[0]}..{seg.frames[-1]}: the solver stopped ({ipopt_status}) after "
+        why = (f"no nearer the constraints in {stalled} iterations" if stalled else ipopt_status)
+        message = (f"frames {seg.frames[0]}..{seg.frames[-1]}: the solver stopped ({why}) after "
                    f"{iterations} iterations with root residual {root_viol * 100:.2g} % of body weight and "
                    f"contact error {contact_viol * 1000:.2g} mm; add a keyframe inside the segment or check "
                    "its contacts")

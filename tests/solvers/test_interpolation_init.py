@@ -159,3 +159,49 @@ def test_run_of_table_1_improves():
     assert start["kept"] == "propagated" and start["propagated"]["status"] == "converged"
     assert start["propagated"]["objective"] < start["linear"]["objective"]
     assert "start" not in results["linear"]["segments"][0]
+
+
+def test_stall_watch_stops_only_a_solve_far_from_feasible_that_no_longer_improves():
+    from solvers.interpolation.transcription import _StallWatch
+    lbg, ubg = np.zeros(3), np.array([0.0, 0.0, np.inf])
+    watch = _StallWatch(lbg, ubg, limit=1e-3, iterations=3)
+    # falling violation: never
+    assert not any(watch(np.array([v, 0.0, 5.0])) for v in (1.0, 0.5, 0.2, 0.1))
+    # a cycle above the limit, its best not beaten: the third repeat stops it
+    assert [watch(np.array([v, 0.0, 1.0])) for v in (0.3, 0.15, 0.12)] == [False, False, True]
+    # near feasibility a plateau is convergence, not a stall
+    near = _StallWatch(lbg, ubg, limit=1e-3, iterations=2)
+    assert not any(near(np.array([0.0, -v, 0.0])) for v in (5e-4, 6e-4, 7e-4, 8e-4, 9e-4))
+    # the inequality row counts only below its bound
+    ineq = _StallWatch(lbg, ubg, limit=1e-3, iterations=1)
+    assert not ineq(np.array([0.0, 0.0, 100.0])) and not ineq(np.array([0.0, 0.0, 50.0]))
+
+
+def test_stall_option_is_validated():
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.transcription import solve_segment
+    prob, _ = swing_problem({"femur.R.flex": 0.3}, frames=9)
+    for bad in (0, 2.5, True, -3):
+        with pytest.raises(ValueError, match="stall_iterations"):
+            solve_segment(prob, prob.segment(0), ipopt_options={"stall_iterations": bad})
+
+
+@pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
+                         / "deepmimic" / "humanoid3d_walk.txt").is_file(), reason="evaluation data absent")
+def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
+    """The DeepMimic walk of table 1, noise seed 1: from the linear start IPOPT cycles (150
+    iterations, not converged, before the stall rule); stopped once it stops coming nearer
+    the constraints, the segment is solved again from the images' start and kept."""
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.interpolation.problem import Settings
+    from solvers.interpolation.transcription import STALL_ITERATIONS
+    from solvers.log import Log
+    bench = _benchmark()
+    capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=1)
+    res = interpolate(capture, kr, Log(), Settings())
+    d = res.actors[0].diagnostics
+    start = d["segments"][0]["start"]
+    assert d["status"] == "converged"
+    assert start["kept"] == "propagated"
+    assert STALL_ITERATIONS < start["linear"]["iterations"] < 100
+    assert joint_error_cm(res.actors[0].dof_values, truth, res.actors[0].frames) < 3.5
