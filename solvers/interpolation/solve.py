@@ -96,10 +96,10 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     when it fails the segments are solved with the key poses held
     (``_hard_if_soft_failed``).  When
     ``settings.continuity == "velocity"`` and there are several segments,
-    pass 2 re-solves each one from its pass-1 solution with the velocity at
-    every interior keyframe held at the mean of the two neighbours' (so the
-    motion is C1 across keyframes: a flight split by a keyframe stays one
-    parabola).
+    pass 2 re-solves each one from its pass-1 solution (a warm start,
+    ``resolve.WARM_IPOPT``) with the velocity at every interior keyframe held
+    at the mean of the two neighbours' (so the motion is C1 across keyframes:
+    a flight split by a keyframe stays one parabola).
 
     Parameters
     ----------

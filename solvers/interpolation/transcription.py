@@ -261,7 +261,12 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
         Polled at every IPOPT iteration; returning True stops the solve
         (status ``cancelled``).
     ipopt_options : dict, optional
-        Extra IPOPT options (``{"max_iter": 50}``...).
+        Extra IPOPT options (``{"max_iter": 50}``...), and three of this
+        module's: ``image_curvature`` (True, False or "auto", the default: see
+        ``_CurvatureSwitch``), ``contact_curvature`` (bool, default False) and
+        ``stall_iterations`` (int: stop, not converged, a solve that has come no
+        nearer its constraints for that many iterations while far from feasible;
+        default None, never).
     physics : bool
         False solves the image + smoothness problem alone (no root rows, no
         forces, no torque term): the "without physics" comparison.
@@ -285,8 +290,8 @@ def solve_segment(prob, seg, q_init=None, cancel=None, ipopt_options=None, physi
 class SegmentProgram:
     """One segment's program, built once and solved one or more times.
 
-    The layout, the oracle (its sparsity patterns and constant terms), the bounds
-    and the start are built here; :meth:`solve` runs IPOPT from the start or from a
+    The layout, the oracle (its sparsity patterns and constant terms), the
+    constraint bounds and the start are built here; :meth:`solve` runs IPOPT from the start or from a
     given vector.  ``relax.solve_relaxed`` solves the program twice, the second time
     with a lighter pull on the swing (:meth:`reweight`), without building it again
     (measured on a 20-frame segment: the set-up is a quarter of a 3-iteration
@@ -295,8 +300,8 @@ class SegmentProgram:
 
     def __init__(self, prob, seg, q_init=None, physics=True, root_curvature="none",
                  end_velocities=(None, None)):
-        import casadi  # noqa: F401  (BLAS threads are found once casadi is loaded)
-        # casadi is imported by now: the first segment of a process finds every OpenBLAS
+        import casadi  # noqa: F401
+        # with casadi loaded, the first segment of a process finds every OpenBLAS
         single_threaded_blas()
         t_start = time.perf_counter()
         self.prob, self.seg, self.physics = prob, seg, physics
@@ -313,6 +318,8 @@ class SegmentProgram:
         if not physics:
             self.lbg[:6 * seg.n] = -np.inf
             self.ubg[:6 * seg.n] = np.inf
+        self._solved = False          # the first solve's set-up counts the building
+        self._sp = None               # casadi sparsities of the Jacobian and the Hessian
         self.build_seconds = time.perf_counter() - t_start
 
     def reweight(self, settings):
@@ -360,10 +367,8 @@ class SegmentProgram:
         """
         import casadi as ca
         t_start = time.perf_counter()
-        if getattr(self, "_solved", False):
-            t_build = 0.0
-        else:
-            t_build, self._solved = self.build_seconds, True
+        t_build = 0.0 if self._solved else self.build_seconds
+        self._solved = True
         prob, seg, lay, orc, physics = self.prob, self.seg, self.lay, self.orc, self.physics
         s = prob.settings
         ipopt_options = dict(ipopt_options or {})
@@ -387,7 +392,7 @@ class SegmentProgram:
         sp0 = ca.Sparsity(0, 0)
         sp1 = ca.Sparsity.dense(1, 1)
         spg = ca.Sparsity.dense(ng, 1)
-        if getattr(self, "_sp", None) is None:
+        if self._sp is None:
             self._sp = (_casadi_sparsity(orc.J_sp), _casadi_sparsity(orc.H_sp))
         spJ, spH = self._sp
 

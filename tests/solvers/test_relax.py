@@ -83,3 +83,32 @@ def test_a_relaxed_pass_that_does_not_converge_keeps_the_firm_motion(walk, monke
         assert not d["relaxed"]["kept"] and d["relaxed"]["status"] == "not_converged"
     assert np.allclose(a.dof_values, firm.dof_values, atol=1e-9)
     assert any("firm pull's motion is kept" in t and "frames 1.." in t for _, t in log.messages)
+
+
+def test_a_reweighted_program_solves_as_one_built_with_the_light_pull(walk):
+    """The relaxed pass reuses the firm pass's program (``SegmentProgram.reweight``): from
+    the same start it must reach what a program built with the light pull reaches, so the
+    prior's value, gradient and constant Hessian all moved with the weights."""
+    from dataclasses import replace
+    from solvers.interpolation.transcription import SegmentProgram
+    capture, truth, kr, _ = walk
+    prob = pr.build_problem(capture, kr, capture.actors[0].name)
+    seg = prob.segment(0)
+    program = SegmentProgram(relax.firm_problem(prob), seg)
+    firm = program.solve()
+    assert firm.status == "converged"
+    fresh = SegmentProgram(prob, seg).solve(x_init=firm.x, ipopt_options=relax.relaxed_ipopt_options())
+    assert program.reweight(prob.settings)
+    again = program.solve(x_init=firm.x, ipopt_options=relax.relaxed_ipopt_options())
+    assert again.iterations == fresh.iterations
+    assert again.stats["objective"] == pytest.approx(fresh.stats["objective"], rel=1e-9)
+    assert np.allclose(again.q, fresh.q, atol=1e-7)
+    assert not np.allclose(again.q, firm.q, atol=1e-4)       # the lighter pull moved the swing
+    # only the pull may change; a weight of zero changes the Hessian's pattern: a new program
+    with pytest.raises(ValueError, match="prior weights"):
+        program.reweight(replace(prob.settings, torque_weight=2.0 * prob.settings.torque_weight))
+    flat = replace(relax.firm_problem(prob).settings, accel_weight=0.0)
+    bare = SegmentProgram(replace(prob, settings=flat), seg)
+    before = bare.orc.w_prior.copy()
+    assert not bare.reweight(replace(flat, swing_prior_weight=0.0))
+    assert np.array_equal(bare.orc.w_prior, before) and bare.prob.settings == flat
