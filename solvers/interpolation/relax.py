@@ -31,9 +31,11 @@ __all__ = ["relaxing", "firm_problem", "solve_relaxed", "relaxed_ipopt_options",
 
 # A relaxed re-solve starts at the firm optimum; one that needs more than this is
 # wandering (measured with a first version that relaxed after the loosening: CMU 01_01's
-# last segment of table 1, seed 2, stopped at 150 iterations after 13 s, not converged;
-# the DeepMimic walk on exact tracks converges in neither 40 nor 60).
-RELAX_MAX_ITER = 40
+# last segment of table 1, seed 2, stopped at 150 iterations after 13 s, not converged).
+# 60, not session 13's 40: the DeepMimic walk of table 1, seed 1, relaxes in 30 iterations
+# here but in 42 with numpy 1.24 and scipy 1.15 (Blender 4.2's; `make test-compat`), where 40
+# kept the firm motion, 3.81 against 3.11 cm; table 1 is otherwise the same to 0.01 cm.
+RELAX_MAX_ITER = 60
 
 
 def relaxing(settings):
