@@ -181,6 +181,12 @@ IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 IMAGE_CURVATURE = "auto"
 
 
+def _violation(lbg, ubg, g):
+    """Largest violation of ``lbg <= g <= ubg`` (0 when met)."""
+    g = np.asarray(g).ravel()
+    return max(float(np.max(lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)))
+
+
 class _CurvatureSwitch:
     """Switch the image term's residual curvature on (``Oracle.image_curvature``) at the
     first iteration whose objective rose above the previous one's.
@@ -211,9 +217,7 @@ class _CurvatureSwitch:
         if self.orc.image_curvature:
             return
         if self.f_prev is not None and f > self.f_prev:
-            g = np.asarray(g)
-            viol = max(float(np.max(self.lbg - g, initial=0.0)), float(np.max(g - self.ubg, initial=0.0)))
-            if viol <= self.limit:
+            if _violation(self.lbg, self.ubg, g) <= self.limit:
                 self.orc.image_curvature = True
                 self.since = self.iteration
         self.f_prev = f
@@ -238,8 +242,7 @@ class _StallWatch:
         self.since = 0
 
     def __call__(self, g):
-        g = np.asarray(g).ravel()
-        viol = max(float(np.max(self.lbg - g, initial=0.0)), float(np.max(g - self.ubg, initial=0.0)))
+        viol = _violation(self.lbg, self.ubg, g)
         if viol < 0.99 * self.best:
             self.best, self.since = viol, 0
         else:
