@@ -150,7 +150,7 @@ class Oracle:
         # transcription switches it on when the objective starts to rise
         self.image_curvature = False
         self._Hfk = None
-        self._T = self._T0 = None
+        self._T0 = None
         self._zg = {}
         self._jc = None
         self._H = None
@@ -680,23 +680,16 @@ class Oracle:
         c["img_w"] = 2.0 * np.sum(wd, axis=1)                    # (n, 18) Gauss-Newton weights
 
     # -- chain rule through the windows ----------------------------------------------------
-    def _window_maps(self):
-        """Per frame the matrix ``dz/dx`` of the controls (n, 3 x 37, W_ctrl), built once.
-
-        A frame's window columns are spline coefficients of one dof each; pushing a
-        Jacobian through them is a small dense product per frame, measured 0.40
-        against 1.22 ms for the gathers it replaces (21 frames, 31 rows).
-        """
-        if self._T is None:
+    def _q_window_map(self):
+        """Per frame the matrix ``dq/dx`` of the controls (n, 37, W_ctrl), built once: for
+        the whole-window products of the diagnostic exact-curvature Hessian (the solves'
+        Hessian and Jacobians gather instead)."""
+        if self._T0 is None:
             lay, n = self.lay, self.n
-            T = np.zeros((n, 3 * N_D, lay.W_ctrl))
-            rows = np.arange(n)[:, None]
-            cols = np.arange(lay.W_ctrl)[None, :]
-            for s in range(3):
-                T[rows, s * N_D + lay.w_dof, cols] = lay.w_b[s]
-            self._T = T
-            self._T0 = np.ascontiguousarray(T[:, :N_D])
-        return self._T, self._T0
+            T0 = np.zeros((n, N_D, lay.W_ctrl))
+            T0[np.arange(n)[:, None], lay.w_dof, np.arange(lay.W_ctrl)[None, :]] = lay.w_b[0]
+            self._T0 = T0
+        return self._T0
 
     def _z_to_window(self, Jz):
         """(n, m, nz) -> (n, m, W).
@@ -735,7 +728,7 @@ class Oracle:
 
     def _q_to_window(self, Jq):
         """(n, m, 37) with respect to q -> (n, m, W_ctrl)."""
-        return np.matmul(Jq, self._window_maps()[1])
+        return np.matmul(Jq, self._q_window_map())
 
     def _zz_to_window(self, Hz):
         """(n, nz, nz) -> (n, W, W)."""
@@ -969,7 +962,7 @@ class Oracle:
         H[:, :Wc, :Wc] += np.matmul(Jp.transpose(0, 2, 1), wimg[:, :, None] * Jp)
         Hq = self._q_curvature(c, x, lam_f, lam_g)
         if Hq is not None:
-            T0 = self._window_maps()[1]
+            T0 = self._q_window_map()
             H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
         Hr = framemodel.physics_hessian_function(lay.fixed_points, self.root_curvature)
         lr = np.asarray(lam_g[:6 * n]).reshape(n, 6).T

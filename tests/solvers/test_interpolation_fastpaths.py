@@ -176,7 +176,7 @@ def _whole_window_hessian(orc, x, lam_f, lam_g):
         Hc = orc._point_hessian(c, lamP)
         Hq = Hc if Hq is None else Hq + Hc
     if Hq is not None:
-        T0 = orc._window_maps()[1]
+        T0 = orc._q_window_map()
         H[:, :Wc, :Wc] += np.matmul(T0.transpose(0, 2, 1), np.matmul(Hq, T0))
     data = np.bincount(orc.h_pos, weights=H[orc.h_t, orc.h_a, orc.h_b], minlength=orc.H_sp.nnz)
     data[orc.hc_pos] += lam_f * orc.hc_val
