@@ -39,8 +39,10 @@ with the key poses held and refitted (the default for the keyframe stage's),
 and 50 against 100 frames (the issue asks 2N <= 2.2 x N); each timed
 ``--repeat`` times, minimum and median of the wall time and of the CPU time
 (this process and its segment workers) printed: the machine is shared, and
-the CPU time is the steadier figure.  ``VIDEOMOCAP_COMPILE=1`` measures the
-opt-in compiled frame Functions (``solvers.interpolation.framemodel``).
+the CPU time is the steadier figure.  The header says how the frame Functions
+ran (``framemodel.frame_mode``): the Linux extension's compiled ones with
+``tools/build_frames.py --unpack out/frames`` then ``PYTHONPATH=out/frames``;
+casadi's virtual machine without (or with ``VIDEOMOCAP_COMPILE=0``).
 """
 
 import argparse
@@ -226,8 +228,7 @@ def speed(repeat):
     from solvers.interpolation import framemodel
     from solvers.interpolation.solve import default_workers
     motion = load("cmu", quick=False)
-    mode = (f"compiled frame Functions ({framemodel.compile_flags()})" if framemodel.compile_flags()
-            else "casadi virtual machine")
+    mode = "frame Functions: " + framemodel.frame_mode()
     print(f"speed (CMU 01_01, 30 fps, 2 px, 11 tracked points; {mode}; wall and CPU s, min / median of "
           f"{repeat} runs; load {os.getloadavg()[0]:.1f})")
     clip = replace(motion, points=motion.points[:100], q=motion.q[:100],

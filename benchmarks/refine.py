@@ -6,8 +6,9 @@ Run from the repository root (CMU data in ``../shared/evaldata`` or
 
     .venv/bin/python benchmarks/refine.py [--repeat 5] [--frames 100] [--drag-px 10]
 
-(``VIDEOMOCAP_COMPILE=1`` in the environment: the solver server uses the compiled frame
-Functions of ``solvers/interpolation/framemodel.py``; the first run compiles them.)
+(``PYTHONPATH=out/frames`` after ``tools/build_frames.py --unpack out/frames``: the solver
+server uses the compiled frame Functions the Linux extension carries; ``VIDEOMOCAP_COMPILE=1``
+compiles them on this machine instead; see ``solvers/interpolation/framemodel.py``.)
 
 Scene: CMU 01_01, 30 fps, static camera, sigma = 2 px ``track`` observations of 11
 points, keyframes every 20 frames (as ``benchmarks/interpolation.py``'s speed
@@ -60,6 +61,12 @@ TRACKED = ("head", "pelvis", "elbow.L", "elbow.R", "wrist.L", "wrist.R", "knee.L
            "ankle.L", "ankle.R", "toe.R")
 
 
+def _env():
+    """The environment with the repository first on PYTHONPATH (what was there kept after it)."""
+    paths = [str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
+
+
 def motion(n_frames):
     base = Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
     bvh = base / "cmu_fairmotion" / "01_01.bvh"
@@ -103,7 +110,7 @@ class Server:
         t0 = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "solvers", "serve"], cwd=str(ROOT),
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                     bufsize=1, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                                     bufsize=1, env=_env())
         self.ready = json.loads(self.proc.stdout.readline())
         self.start_s = time.perf_counter() - t0
 
@@ -150,7 +157,8 @@ def main(argv=None):
            "output": str(out_path), "frames": [lo, hi]}
 
     server = Server()
-    print(f"solver server: ready after {server.start_s:.2f} s (warm-up {server.ready['warm_s']:.2f} s)")
+    print(f"solver server: ready after {server.start_s:.2f} s (warm-up {server.ready['warm_s']:.2f} s; "
+          f"frame Functions: {server.ready.get('frame_functions')})")
     first, e = server.request(dict(req, id=0))
     if e["exit"] != 0:
         print("re-solve failed:", e.get("error"))
@@ -177,7 +185,7 @@ def main(argv=None):
     cli_out = folder / "cli.json"
     r = subprocess.run([sys.executable, "-m", "solvers", "reconstruct", str(cap_path), "-o", str(cli_out),
                         "--from", str(prev_path), "--frames", f"{lo}..{hi}", "--quiet"], cwd=str(ROOT),
-                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                       env=_env())
     print(f"command line, fresh process: {time.perf_counter() - t0:.2f} s (exit {r.returncode})")
 
     a, b = previous.actors[0], result.actors[0]

@@ -19,7 +19,8 @@ Requests (stdin)::
 ground friction, as ``reconstruct --mu``), ``force_rate`` (as ``reconstruct
 --force-rate``) and ``soft_ends`` (as ``reconstruct --soft-ends``) are optional.  Answers (stdout), each with the request's ``id``::
 
-    {"event": "ready", "pid": 123, "warm_s": 0.4}                 once, at start
+    {"event": "ready", "pid": 123, "warm_s": 0.4,
+     "frame_functions": "compiled with the extension"}           once, at start
     {"id": 7, "event": "progress", "fraction": 0.5, "text": "..."}
     {"id": 7, "event": "message", "level": "WARNING", "text": "..."}
     {"id": 7, "event": "done", "exit": 0, "status": "ok", "summary": "...",
@@ -266,11 +267,15 @@ def main(warm=True, handle_signals=False, stdin=None, stdout=None):
     if handle_signals:
         signal.signal(signal.SIGINT, lambda *_: server.cancel())
     t0 = time.perf_counter()
+    mode = None
     if warm:
         try:
             warm_up()
+            from .interpolation import framemodel
+            mode = framemodel.frame_mode()
         except Exception as e:  # noqa: BLE001 (the first request reports it properly)
             print(f"warning: warm-up failed: {type(e).__name__}: {e}", file=sys.stderr)
-    server.send({"event": "ready", "pid": os.getpid(), "warm_s": round(time.perf_counter() - t0, 3)})
+    server.send({"event": "ready", "pid": os.getpid(), "warm_s": round(time.perf_counter() - t0, 3),
+                 "frame_functions": mode})
     server.serve()
     return 0

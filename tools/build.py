@@ -6,7 +6,8 @@ Steps, each failing loudly:
 1. the manifest's ``platforms`` and ``wheels`` equal tools/wheels.py, and no wheel is numpy;
 2. the wheels are downloaded into wheels/ with ``pip download --no-deps
    --only-binary=:all: --python-version X --platform P`` (a file already there is kept),
-   and every download has exactly the expected file name;
+   and every download has exactly the expected file name; for the Linux zip the frame
+   Functions' wheel is compiled (``tools/build_frames.py``; kept while the sources match);
 3. every wheel's ``Requires-Dist`` on numpy accepts the numpy of each Blender it serves;
 4. Blender's own extension tool (``blender_ext.py``, shipped inside the bpy module) builds
    one zip per platform into dist/ (``build --split-platforms``) with Blender's tag list;
@@ -31,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
+import build_frames  # noqa: E402  (tools/build_frames.py)
 import wheels  # noqa: E402  (tools/wheels.py, found through the path set above)
 
 DIST = ROOT / "dist"
@@ -88,7 +90,7 @@ def download(platforms):
     dest = ROOT / wheels.WHEEL_DIR
     dest.mkdir(exist_ok=True)
     for package, python, platform, name in wheels.WHEELS:
-        if platform not in platforms:
+        if platform not in platforms or package in wheels.BUILT_HERE:
             continue
         if (dest / name).is_file() and zipfile.is_zipfile(dest / name):
             continue
@@ -255,6 +257,11 @@ def main(argv=None):
             return 0
         tool, tags = blender_ext_paths()
         download(platforms)
+        if "linux-x64" in platforms:
+            try:
+                build_frames.ensure_wheel(ROOT / wheels.WHEEL_DIR / wheels.FRAMES_WHEEL, say=say)
+            except build_frames.FramesError as ex:
+                raise BuildError(str(ex)) from None
         check_numpy_requirements(platforms)
         run_build(tool, tags, platforms)
         for platform in platforms:

@@ -25,6 +25,10 @@ Hence the versions (read from each wheel's METADATA ``Requires-Dist``):
 Platform floors: Linux glibc 2.28 (casadi's manylinux_2_28; Blender 4.2 needs 2.28 too),
 macOS 13 on Apple silicon (opencv-contrib 4.11's arm64 wheel).
 
+One wheel is not downloaded but built here: ``videomocap_frames`` (Linux only), the
+interpolation's frame Functions compiled to C (``tools/build_frames.py``; it needs no
+numpy and runs on any Python 3).
+
 ``tools/build.py`` downloads exactly these files with ``pip download --no-deps
 --only-binary=:all:`` and refuses to build when a download or the manifest differs.
 """
@@ -46,6 +50,12 @@ PIP_PLATFORMS = {
 
 PYTHONS = ("3.11", "3.13")
 
+# built by tools/build_frames.py, never downloaded: C code, no Python ABI, glibc 2.28 like
+# casadi's wheel
+FRAMES = "videomocap-frames"
+FRAMES_WHEEL = "videomocap_frames-0.1.0-py3-none-manylinux_2_28_x86_64.whl"
+BUILT_HERE = (FRAMES,)
+
 # (package, python it was downloaded for, Blender platform, file name).  An abi3 wheel is
 # listed once, under the oldest Python it serves.
 WHEELS = (
@@ -57,6 +67,7 @@ WHEELS = (
      "opencv_contrib_python_headless-4.11.0.86-cp37-abi3-manylinux_2_17_x86_64.manylinux2014_x86_64.whl"),
     ("casadi", "3.11", "linux-x64",
      "casadi-3.8.2-cp311-abi3-manylinux_2_28_x86_64.whl"),
+    (FRAMES, "3.11", "linux-x64", FRAMES_WHEEL),
 
     ("scipy", "3.11", "windows-x64", "scipy-1.15.3-cp311-cp311-win_amd64.whl"),
     ("scipy", "3.13", "windows-x64", "scipy-1.15.3-cp313-cp313-win_amd64.whl"),

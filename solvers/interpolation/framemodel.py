@@ -35,12 +35,15 @@ Per-frame outputs:
 ``frame_functions`` returns the value Function and the one with the
 Jacobians (dense, with respect to ``z``) the Gauss-Newton oracle needs.
 
-Both run in casadi's virtual machine.  Opt-in, for machines with a C
-compiler: ``VIDEOMOCAP_COMPILE=1`` (or ``-O0``..``-O3``) compiles the Jacobian
-and value Functions once per machine into the cache folder and loads them
-instead (:func:`compiled_function`; the Jacobians measured 2.2 against 9.8 ms
-for 20 frames at ``-O1``, 32-45 s to compile).  Without a compiler, or when
-compiling fails, the virtual machine is used (with a ``RuntimeWarning``).
+How they run (:func:`frame_mode`): compiled C from the ``videomocap_frames``
+package when it is installed and was built from these sources (the Linux
+extension carries it: ``shipped_frames``), else casadi's virtual machine.
+``VIDEOMOCAP_COMPILE=0`` forces the virtual machine; ``VIDEOMOCAP_COMPILE=1``
+(or ``-O0``..``-O3``) compiles the Jacobian and value Functions once per
+machine into the cache folder and loads them instead (:func:`compiled_function`;
+the Jacobians of 20 frames on 2 threads measured 1.8 against 6.5 ms at
+``-O1``, 33 s to compile).  Without a compiler, or when compiling fails, the
+virtual machine is used (with a ``RuntimeWarning``).
 """
 
 import os
@@ -216,6 +219,26 @@ def compiled_function(fn, tag, flags="-O1", compiler=None):
         No compiler, or compiling failed (the message says which).
     """
     import os
+    import tempfile
+
+    import casadi as ca
+    folder = cache_dir() or tempfile.gettempdir()
+    path = os.path.join(folder, f"{tag}-{_cache_key()}{flags.replace('-', '_')}.so")
+    if not os.path.exists(path):
+        os.makedirs(folder, exist_ok=True)
+        compile_into(fn, path, flags, compiler)
+    return ca.external(fn.name(), path)
+
+
+def compile_into(fn, path, flags="-O1", compiler=None):
+    """Generate ``fn``'s C code and compile it into the shared library ``path`` (atomically).
+
+    Raises
+    ------
+    RuntimeError
+        No compiler, or compiling failed (the message says which).
+    """
+    import os
     import shutil
     import subprocess
     import tempfile
@@ -224,22 +247,21 @@ def compiled_function(fn, tag, flags="-O1", compiler=None):
     cc = compiler or os.environ.get("CC") or "cc"
     if shutil.which(cc) is None:
         raise RuntimeError(f"VIDEOMOCAP_COMPILE: no C compiler {cc!r} on the PATH; unset it or set CC")
-    folder = cache_dir() or tempfile.gettempdir()
     name = fn.name()
-    path = os.path.join(folder, f"{tag}-{_cache_key()}{flags.replace('-', '_')}.so")
-    if not os.path.exists(path):
-        os.makedirs(folder, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(fn)
-            cg.generate(tmp + os.sep)
-            so = os.path.join(tmp, f"{name}.so")
-            run = subprocess.run([cc, flags, "-shared", "-fPIC", "-o", so, os.path.join(tmp, f"{name}.c")],
-                                 capture_output=True, text=True)
-            if run.returncode != 0:
-                raise RuntimeError(f"VIDEOMOCAP_COMPILE: {cc} failed on {name}: {run.stderr.strip()[:200]}")
-            os.replace(so, path)                 # atomic: a half-written library is never loaded
-    return ca.external(name, path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        so = os.path.join(tmp, f"{name}.so")
+        # -lm: the library names the libm it needs (sin, cos, sqrt) instead of borrowing
+        # the host process's
+        run = subprocess.run([cc, flags, "-shared", "-fPIC", "-o", so, os.path.join(tmp, f"{name}.c"), "-lm"],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            raise RuntimeError(f"VIDEOMOCAP_COMPILE: {cc} failed on {name}: {run.stderr.strip()[:200]}")
+        os.replace(so, path)                 # atomic: a half-written library is never loaded
 
 
 _THREADS = None
@@ -349,16 +371,42 @@ def frame_functions(fixed_points=()):
     fixed_points = tuple(fixed_points)
     tag, out = _vm_functions(fixed_points)
     patterns = {k[len("pattern_"):]: np.asarray(v, bool) for k, v in out.items() if k.startswith("pattern_")}
-    fns = {"values": out["values"], "jacobians": out["jacobians"]}
+    vm = {"values": out["values"], "jacobians": out["jacobians"]}
+    fns, _MODES[fixed_points] = vm, "virtual machine"
     flags = compile_flags()
     if flags is not None:
         try:
-            fns = {k: compiled_function(f, f"{tag}-{k}", flags) for k, f in fns.items()}
+            fns = {k: compiled_function(f, f"{tag}-{k}", flags) for k, f in vm.items()}
+            _MODES[fixed_points] = f"compiled on this machine ({flags})"
         except Exception as e:             # any failure: the virtual machine still works
             import warnings
             warnings.warn(f"{e}; using casadi's virtual machine", RuntimeWarning, stacklevel=2)
-            fns = {"values": out["values"], "jacobians": out["jacobians"]}
+            fns = vm
+    elif os.environ.get("VIDEOMOCAP_COMPILE", "").strip() != "0":
+        import casadi as ca
+
+        from . import shipped_frames
+        paths, reason = shipped_frames.find(tag, _cache_key())
+        if paths is None:
+            _MODES[fixed_points] = f"virtual machine ({reason})"
+        else:
+            try:
+                fns = {k: ca.external(f.name(), paths[k]) for k, f in vm.items()}
+                _MODES[fixed_points] = "compiled with the extension"
+            except Exception as e:         # a library this system cannot load
+                _MODES[fixed_points] = f"virtual machine ({shipped_frames.PACKAGE} did not load: {e})"
+                fns = vm
     return FrameFunctions(fns["values"], fns["jacobians"], patterns)
+
+
+_MODES = {}
+
+
+def frame_mode(fixed_points=()):
+    """How :func:`frame_functions` evaluates (for diagnostics): "compiled with the extension",
+    "compiled on this machine (-O1)" or "virtual machine (why)"."""
+    frame_functions(tuple(fixed_points))
+    return _MODES[tuple(fixed_points)]
 
 
 @lru_cache(maxsize=None)

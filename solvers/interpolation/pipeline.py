@@ -44,7 +44,7 @@ from .reference import linear_interpolation
 from .resimulate import resimulate
 from .init import solve_with_start
 from .refit import solve_refit
-from .solve import solve_segments, velocity_jumps
+from .solve import segment_fixed_points, solve_segments, velocity_jumps
 
 __all__ = ["interpolate", "interpolate_actor"]
 
@@ -423,6 +423,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
         "message": message,
         "segments": seg_diags,
         "dynamics": "solvers.dynamics (de Leva inertias, recursive Newton-Euler)",
+        # compiled with the extension, or casadi's virtual machine and why (about 1.3x slower)
+        "frame_functions": "; ".join(sorted({framemodel.frame_mode(p) for p in segment_fixed_points(prob)})),
         "timings_s": dict(_key_timings(key_actor), **{k: round(v, 3) for k, v in timings.items()}),
     }
     diagnostics.update(report.as_dict())

@@ -81,11 +81,14 @@ def _warm_functions(prob):
     term's residual curvature, and the contact curvature when asked for) are built
     here too, once, instead of in every worker.
     """
-    for i in range(prob.n_segments):
-        seg = prob.segment(i)
-        points = tuple(sorted({ph.point for ph in seg.fixed}))
+    for points in segment_fixed_points(prob):
         framemodel.frame_functions(points)
     point_hessian_function()
+
+
+def segment_fixed_points(prob):
+    """The sets of fixed-contact points of ``prob``'s segments (as ``Layout.fixed_points``)."""
+    return sorted({tuple(sorted({ph.point for ph in prob.segment(i).fixed})) for i in range(prob.n_segments)})
 
 
 def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_iterations=None):

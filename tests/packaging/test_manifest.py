@@ -76,11 +76,21 @@ def test_project_rules(manifest):
 def test_each_platform_gets_scipy_for_both_pythons_and_one_abi3_wheel_each():
     for platform in wheels.PIP_PLATFORMS:
         names = wheels.wheels_for(platform)
+        frames = [n for n in names if n.startswith("videomocap_frames-")]
+        # the compiled frame Functions are built for Linux only (tools/build_frames.py)
+        assert frames == ([wheels.FRAMES_WHEEL] if platform == "linux-x64" else [])
+        names = [n for n in names if n not in frames]
         assert sorted(n.split("-")[0] for n in names) == [
             "casadi", "opencv_contrib_python_headless", "scipy", "scipy"]
         scipy_tags = sorted(n.split("-")[2] for n in names if n.startswith("scipy-"))
         assert scipy_tags == ["cp311", "cp313"]
         assert all("-abi3-" in n for n in names if not n.startswith("scipy-"))
+
+
+def test_the_frames_wheel_is_named_for_the_extension_version_and_blenders_linux(manifest, blender_ext):
+    name, version, py, abi, plat = wheels.FRAMES_WHEEL[:-len(".whl")].split("-")
+    assert (name, version, py, abi) == ("videomocap_frames", manifest["version"], "py3", "none")
+    assert blender_ext.blender_platforms_from_wheel_platform(plat) == ["linux-x64"]
 
 
 @pytest.mark.parametrize("path, excluded", [

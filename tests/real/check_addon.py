@@ -157,6 +157,28 @@ def _():
     return "x* = ({:.6f}, {:.6f}) by {}".format(xs[0], xs[1], jobs.python_executable())
 
 
+_FRAMES_SCRIPT = """
+from solvers.interpolation import framemodel
+print(framemodel.frame_mode())
+"""
+
+
+@check("the solver process runs the frame Functions compiled with the extension (Linux)")
+def _():
+    # The Linux zip carries them as the videomocap_frames wheel (tools/build_frames.py); the
+    # solvers load it only when it was built from the installed sources.
+    import subprocess
+    jobs = importlib.import_module(MODULE + ".videomocap_addon.jobs")
+    proc = subprocess.run([jobs.python_executable(), "-c", _FRAMES_SCRIPT],
+                          env=jobs.solver_environment(), cwd=jobs.extension_root(),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.strip().splitlines()[-1:] or proc.returncode
+    mode = proc.stdout.strip().splitlines()[-1]
+    expected = "compiled with the extension" if sys.platform == "linux" else "virtual machine"
+    assert mode.startswith(expected), mode
+    return mode
+
+
 @check("scipy least_squares and sparse solve")
 def _():
     import numpy as np

@@ -267,6 +267,10 @@ def test_jump_obeys_physics_and_fits_the_images(jump):
     assert all(s["status"] == "converged" for s in d["segments"])
     assert d["resimulation_qdd_defect_max"] < 1.0
     assert set(d["timings_s"]) >= {"solve", "interpolation"}
+    # how the frame Functions ran: the virtual machine here (no videomocap_frames on the path)
+    from solvers.interpolation import framemodel
+    assert d["frame_functions"] == framemodel.frame_mode() and d["frame_functions"].startswith(
+        ("virtual machine", "compiled"))
     # key poses are held
     for k in keys:
         i = int(k) - int(a.frames[0])

@@ -304,6 +304,7 @@ def test_server_re_solves_cancels_and_stays_alive(solved, tmp_path):
     client = _Client(tmp_path)
     try:
         assert client.ready["event"] == "ready"
+        assert client.ready["frame_functions"].startswith(("virtual machine", "compiled"))
         out = tmp_path / "srv.json"
         req = {"op": "resolve", "capture": str(cap), "previous": str(prev), "output": str(out),
                "frames": [frame, frame]}

@@ -1,0 +1,145 @@
+"""The ``videomocap_frames`` wheel (tools/build_frames.py) and how the solvers load it.
+
+Built here at ``-O0`` (seconds; ``make build`` compiles ``-O1``): the wheel's files and
+hashes, the solvers using its compiled frame Functions only when its key matches their
+sources, and those giving the virtual machine's numbers.
+"""
+
+import base64
+import hashlib
+import importlib.util
+import os
+import platform
+import shutil
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(
+    sys.platform != "linux" or platform.machine() != "x86_64"
+    or shutil.which(os.environ.get("CC") or "cc") is None or shutil.which("objdump") is None,
+    reason="the frames wheel is built on Linux x86-64 with a C compiler and objdump")
+
+
+def _load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+build_frames = _load("videomocap_tools_build_frames", ROOT / "tools" / "build_frames.py")
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("frames")
+    return build_frames.ensure_wheel(tmp / build_frames.wheels.FRAMES_WHEEL, "-O0", say=lambda m: None)
+
+
+def _fresh_frame_functions():
+    from solvers.interpolation import framemodel
+    framemodel.frame_functions.cache_clear()
+    framemodel._MODES.clear()
+    sys.modules.pop("videomocap_frames", None)
+    return framemodel
+
+
+@pytest.fixture
+def framemodel():
+    yield _fresh_frame_functions()
+    _fresh_frame_functions()          # later tests get the virtual machine again
+
+
+def _unpack(wheel, dest, key=None):
+    with zipfile.ZipFile(wheel) as zf:
+        zf.extractall(dest, [n for n in zf.namelist() if n.startswith("videomocap_frames/")])
+    if key is not None:
+        init = Path(dest) / "videomocap_frames" / "__init__.py"
+        text = init.read_text()
+        init.write_text("\n".join(f'KEY = "{key}"' if line.startswith("KEY = ") else line
+                                  for line in text.splitlines()) + "\n")
+    return dest
+
+
+def test_the_wheel_holds_the_package_and_a_true_record(wheel):
+    with zipfile.ZipFile(wheel) as zf:
+        names = sorted(zf.namelist())
+        assert names == sorted([
+            "videomocap_frames/__init__.py", "videomocap_frames/frame-none-values.so",
+            "videomocap_frames/frame-none-jacobians.so", "videomocap_frames-0.1.0.dist-info/METADATA",
+            "videomocap_frames-0.1.0.dist-info/WHEEL", "videomocap_frames-0.1.0.dist-info/RECORD"])
+        record = zf.read("videomocap_frames-0.1.0.dist-info/RECORD").decode().splitlines()
+        for line in record:
+            name, digest, size = line.split(",")
+            if name.endswith("RECORD"):
+                assert digest == size == ""
+                continue
+            data = zf.read(name)
+            assert digest == "sha256=" + base64.urlsafe_b64encode(
+                hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            assert int(size) == len(data)
+        assert len(record) == len(names)
+        assert "Tag: py3-none-manylinux_2_28_x86_64" in zf.read(
+            "videomocap_frames-0.1.0.dist-info/WHEEL").decode()
+        assert (zf.getinfo("videomocap_frames/frame-none-jacobians.so").external_attr >> 16) & 0o111
+        init = zf.read("videomocap_frames/__init__.py").decode()
+    from solvers.interpolation import framemodel
+    assert f'KEY = "{framemodel._cache_key()}"' in init and 'FLAGS = "-O0"' in init
+
+
+def test_a_current_wheel_is_kept_and_a_stale_one_is_recognised(wheel, tmp_path):
+    said = []
+    before = wheel.stat().st_mtime_ns
+    assert build_frames.ensure_wheel(wheel, "-O0", say=said.append) == wheel
+    assert wheel.stat().st_mtime_ns == before and "is current" in said[0]
+    from solvers.interpolation import framemodel
+    assert build_frames._key_and_flags(wheel) == (framemodel._cache_key(), "-O0")
+    # the same package written with another key (the sources edited since it was built)
+    stale = build_frames.write_wheel(_unpack(wheel, tmp_path / "src", key="0000") / "videomocap_frames",
+                                     tmp_path / wheel.name)
+    assert build_frames._key_and_flags(stale) == ("0000", "-O0")
+
+
+def test_the_solvers_run_the_compiled_functions_with_the_virtual_machines_numbers(
+        wheel, tmp_path, monkeypatch, framemodel):
+    monkeypatch.delenv("VIDEOMOCAP_COMPILE", raising=False)
+    vm = framemodel.frame_functions(())
+    assert framemodel.frame_mode() == ("virtual machine (videomocap_frames is not installed (it ships in "
+                                       "the Linux extension))")
+    monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path)))
+    framemodel = _fresh_frame_functions()
+    shipped = framemodel.frame_functions(())
+    assert framemodel.frame_mode() == "compiled with the extension"
+    assert framemodel.frame_mode(("wrist.L",)).startswith("virtual machine (no compiled frame Functions")
+    from solvers.interpolation import dynamics_link
+    from solvers.skeleton import default_bone_lengths
+    rng = np.random.default_rng(3)
+    n = 3
+    z = np.concatenate([rng.normal(size=(37, n)) * 0.3, rng.normal(size=(37, n)),
+                        rng.normal(size=(37, n)) * 3, rng.uniform(size=(vm.values.size1_in(0) - 111, n)) * 0.1])
+    L = default_bone_lengths(1.7)
+    cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
+    args = [z, L, dynamics_link.body_parameters(L, 65.0), [0.07, 0.02], 0.8, 65.0 * 9.81,
+            np.repeat(cam[:, None], n, axis=1)]
+    for a, b in ((vm.values, shipped.values), (vm.jacobians, shipped.jacobians)):
+        assert (a.class_name(), b.class_name()) == ("SXFunction", "External")
+        for x, y in zip(a.map(n, "serial")(*args), b.map(n, "serial")(*args)):
+            x, y = np.asarray(x), np.asarray(y)
+            assert np.abs(x - y).max() <= 1e-12 * max(1.0, np.abs(x).max())
+
+
+def test_a_package_from_other_sources_or_switched_off_is_not_used(wheel, tmp_path, monkeypatch, framemodel):
+    monkeypatch.delenv("VIDEOMOCAP_COMPILE", raising=False)
+    monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path / "stale", key="0123456789abcdef")))
+    assert framemodel.frame_mode().startswith(
+        "virtual machine (videomocap_frames was built from other sources (key 0123456789abcdef")
+    framemodel = _fresh_frame_functions()
+    monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path / "good")))
+    monkeypatch.setenv("VIDEOMOCAP_COMPILE", "0")
+    assert framemodel.frame_mode() == "virtual machine"
