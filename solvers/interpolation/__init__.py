@@ -13,6 +13,7 @@ order the pipeline uses them:
                    ``solvers.dynamics``);
 ``framemodel``     the per-frame casadi model: kinematics, projection, root
                    rows and joint torques;
+``shipped_frames`` its Functions compiled to C, as the Linux extension ships them;
 ``transcription``  one segment as a casadi/IPOPT nonlinear program;
 ``solve``          segments in parallel (a process pool), with cancellation;
 ``init``           the starting motion propagated from the keyframes;
