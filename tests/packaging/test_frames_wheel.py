@@ -143,3 +143,21 @@ def test_a_package_from_other_sources_or_switched_off_is_not_used(wheel, tmp_pat
     monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path / "good")))
     monkeypatch.setenv("VIDEOMOCAP_COMPILE", "0")
     assert framemodel.frame_mode() == "virtual machine"
+
+
+def test_compiling_on_this_machine_is_reported_as_such(wheel, tmp_path, monkeypatch, framemodel):
+    # VIDEOMOCAP_COMPILE=-O0 loads libraries from the cache folder (compiling when missing);
+    # the wheel's -O0 libraries are put there under the names it looks for, so nothing compiles
+    unpacked = _unpack(wheel, tmp_path / "pkg") / "videomocap_frames"
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    key = framemodel._cache_key()
+    for kind in ("values", "jacobians"):
+        shutil.copy(unpacked / f"frame-none-{kind}.so", cache / f"frame-none-{kind}-{key}_O0.so")
+    monkeypatch.setenv("VIDEOMOCAP_CACHE_DIR", str(cache))
+    monkeypatch.setenv("VIDEOMOCAP_COMPILE", "-O0")
+    ff = framemodel.frame_functions(())
+    assert framemodel.frame_mode() == "compiled on this machine (-O0)"
+    assert ff.jacobians.class_name() == "External"
+    assert sorted(p.name for p in cache.glob("*.so")) == sorted(
+        f"frame-none-{k}-{key}_O0.so" for k in ("values", "jacobians"))
