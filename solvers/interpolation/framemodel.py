@@ -391,8 +391,14 @@ def frame_functions(fixed_points=()):
             _MODES[fixed_points] = f"virtual machine ({reason})"
         else:
             try:
-                fns = {k: ca.external(f.name(), paths[k]) for k, f in vm.items()}
-                _MODES[fixed_points] = "compiled with the extension"
+                loaded = {k: ca.external(f.name(), paths[k]) for k, f in vm.items()}
+                bad = [k for k in vm if not _agree(vm[k], loaded[k])]
+                if bad:
+                    _MODES[fixed_points] = (f"virtual machine ({shipped_frames.PACKAGE}'s {bad[0]} disagree "
+                                            "with the model: reinstall the extension)")
+                else:
+                    fns = loaded
+                    _MODES[fixed_points] = "compiled with the extension"
             except Exception as e:         # a library this system cannot load
                 _MODES[fixed_points] = f"virtual machine ({shipped_frames.PACKAGE} did not load: {e})"
                 fns = vm
@@ -400,6 +406,28 @@ def frame_functions(fixed_points=()):
 
 
 _MODES = {}
+
+
+def _agree(vm, compiled, rtol=1e-9):
+    """Whether ``compiled`` gives ``vm``'s outputs at one fixed, generic input (a library
+    built from other code, or damaged, is caught here once per process: about 2 ms)."""
+    rng = np.random.default_rng(20261213)
+    args = []
+    for i in range(vm.n_in()):
+        a = rng.uniform(0.2, 1.2, vm.size_in(i))
+        if vm.name_in(i) == "cam":           # a camera in front of the body: R = I, t_z = 5 m
+            a = camera_vector(np.eye(3), [0.1, -0.2, 5.0], 900.0, [320.0, 240.0])
+        args.append(a)
+    if compiled.n_in() != vm.n_in() or compiled.n_out() != vm.n_out():
+        return False
+    try:
+        for x, y in zip(vm(*args), compiled(*args)):
+            x, y = np.asarray(x, float), np.asarray(y, float)
+            if x.shape != y.shape or not np.all(np.abs(x - y) <= rtol * (1.0 + np.abs(x))):
+                return False
+    except Exception:                        # noqa: BLE001 (a failing library is not used)
+        return False
+    return True
 
 
 def frame_mode(fixed_points=()):

@@ -9,7 +9,10 @@ threads: 6.5 against 1.8 ms), about a third of an interpolation's time.
 A package is used only when it was built from these very sources and this
 casadi (its ``KEY`` equals ``framemodel._cache_key()``): the generated code
 embodies the model, so a stale library would compute another model.  When it
-is absent or stale, the virtual machine runs and :func:`frame_mode` says why.
+is absent or stale, the virtual machine runs and ``framemodel.frame_mode`` says why.
+A library that loads is also compared with the virtual machine once, at one
+fixed input (``framemodel._agree``, about 5 ms): one that computes anything
+else (damaged, or built from other code under a matching key) is not used.
 
 ``VIDEOMOCAP_COMPILE=0`` turns the package off (the virtual machine always);
 ``VIDEOMOCAP_COMPILE=1`` compiles on this machine instead (``framemodel``).

@@ -161,3 +161,19 @@ def test_compiling_on_this_machine_is_reported_as_such(wheel, tmp_path, monkeypa
     assert ff.jacobians.class_name() == "External"
     assert sorted(p.name for p in cache.glob("*.so")) == sorted(
         f"frame-none-{k}-{key}_O0.so" for k in ("values", "jacobians"))
+
+
+def test_a_library_that_computes_something_else_is_not_used(wheel, tmp_path, monkeypatch, framemodel):
+    # the right key, but a values library of another model (its outputs doubled): the check at
+    # load compares it with the virtual machine once and keeps the virtual machine
+    import casadi as ca
+    monkeypatch.delenv("VIDEOMOCAP_COMPILE", raising=False)
+    pkg = _unpack(wheel, tmp_path) / "videomocap_frames"
+    vm = framemodel._vm_functions(())[1]["values"]
+    ins = vm.sx_in()
+    other = ca.Function(vm.name(), ins, [2 * o for o in vm.call(ins)], vm.name_in(), vm.name_out())
+    framemodel.compile_into(other, str(pkg / "frame-none-values.so"), "-O0")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert framemodel.frame_mode() == ("virtual machine (videomocap_frames's values disagree with the "
+                                       "model: reinstall the extension)")
+    assert framemodel.frame_functions(()).values.class_name() == "SXFunction"
