@@ -7,7 +7,6 @@ sources, and those giving the virtual machine's numbers.
 
 import base64
 import hashlib
-import importlib.util
 import os
 import platform
 import shutil
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_manifest  # noqa: E402  (tests/packaging: its loader of tools/ scripts)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,14 +26,7 @@ pytestmark = pytest.mark.skipif(
     reason="the frames wheel is built on Linux x86-64 with a C compiler and objdump")
 
 
-def _load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-build_frames = _load("videomocap_tools_build_frames", ROOT / "tools" / "build_frames.py")
+build_frames = test_manifest.load("videomocap_tools_build_frames", ROOT / "tools" / "build_frames.py")
 
 
 @pytest.fixture(scope="module")

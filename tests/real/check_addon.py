@@ -141,20 +141,27 @@ print(" ".join(repr(float(v)) for v in sol["x"].full().ravel()))
 """
 
 
-@check("casadi solves an NLP with IPOPT in a solver process, as the add-on runs it")
-def _():
-    # The add-on never loads IPOPT into Blender's own process: in Debian's
-    # Blender 4.3 (jemalloc) that makes Blender abort at quit.  It runs the
-    # solvers in a child process built by its job runner; so does this check.
+def in_solver_process(script):
+    """Run ``script`` in a child process built by the add-on's job runner; its stdout.
+
+    The add-on never loads IPOPT into Blender's own process: in Debian's Blender 4.3
+    (jemalloc) that makes Blender abort at quit.  It runs the solvers in such a child.
+    """
     import subprocess
     jobs = importlib.import_module(MODULE + ".videomocap_addon.jobs")
-    proc = subprocess.run([jobs.python_executable(), "-c", _IPOPT_SCRIPT],
+    proc = subprocess.run([jobs.python_executable(), "-c", script],
                           env=jobs.solver_environment(), cwd=jobs.extension_root(),
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr.strip().splitlines()[-1:] or proc.returncode
-    xs = [float(v) for v in proc.stdout.split()]
+    return proc.stdout, jobs.python_executable()
+
+
+@check("casadi solves an NLP with IPOPT in a solver process, as the add-on runs it")
+def _():
+    out, python = in_solver_process(_IPOPT_SCRIPT)
+    xs = [float(v) for v in out.split()]
     assert max(abs(xs[0]), abs(xs[1] - 1)) < 1e-8, xs
-    return "x* = ({:.6f}, {:.6f}) by {}".format(xs[0], xs[1], jobs.python_executable())
+    return "x* = ({:.6f}, {:.6f}) by {}".format(xs[0], xs[1], python)
 
 
 _FRAMES_SCRIPT = """
@@ -167,13 +174,7 @@ print(framemodel.frame_mode())
 def _():
     # The Linux zip carries them as the videomocap_frames wheel (tools/build_frames.py); the
     # solvers load it only when it was built from the installed sources.
-    import subprocess
-    jobs = importlib.import_module(MODULE + ".videomocap_addon.jobs")
-    proc = subprocess.run([jobs.python_executable(), "-c", _FRAMES_SCRIPT],
-                          env=jobs.solver_environment(), cwd=jobs.extension_root(),
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr.strip().splitlines()[-1:] or proc.returncode
-    mode = proc.stdout.strip().splitlines()[-1]
+    mode = in_solver_process(_FRAMES_SCRIPT)[0].strip().splitlines()[-1]
     expected = "compiled with the extension" if sys.platform == "linux" else "virtual machine"
     assert mode.startswith(expected), mode
     return mode
