@@ -389,28 +389,34 @@ def frame_functions(fixed_points=()):
         paths, reason = shipped_frames.find(tag, _cache_key())
         if paths is None:
             _MODES[fixed_points] = f"virtual machine ({reason})"
+            if shipped_frames.REINSTALL in reason:
+                _UNUSABLE[fixed_points] = reason
         else:
             try:
                 loaded = {k: ca.external(f.name(), paths[k]) for k, f in vm.items()}
                 bad = [k for k in vm if not _agree(vm[k], loaded[k])]
                 if bad:
-                    _MODES[fixed_points] = (f"virtual machine ({shipped_frames.PACKAGE}'s {bad[0]} disagree "
-                                            "with the model: reinstall the extension)")
+                    reason = (f"{shipped_frames.PACKAGE}'s {bad[0]} disagree with the model: "
+                              f"{shipped_frames.REINSTALL}")
                 else:
-                    fns = loaded
+                    fns, reason = loaded, None
                     _MODES[fixed_points] = "compiled with the extension"
             except Exception as e:         # a library this system cannot load
-                _MODES[fixed_points] = f"virtual machine ({shipped_frames.PACKAGE} did not load: {e})"
+                reason = f"{shipped_frames.PACKAGE} did not load ({e}): {shipped_frames.REINSTALL}"
+            if reason is not None:
+                _MODES[fixed_points] = f"virtual machine ({reason})"
+                _UNUSABLE[fixed_points] = reason
                 fns = vm
     return FrameFunctions(fns["values"], fns["jacobians"], patterns)
 
 
 _MODES = {}
+_UNUSABLE = {}
 
 
 def _agree(vm, compiled, rtol=1e-9):
     """Whether ``compiled`` gives ``vm``'s outputs at one fixed, generic input (a library
-    built from other code, or damaged, is caught here once per process: about 2 ms)."""
+    built from other code, or damaged, is caught here once per process: about 5 ms)."""
     rng = np.random.default_rng(20261213)
     args = []
     for i in range(vm.n_in()):
@@ -435,6 +441,13 @@ def frame_mode(fixed_points=()):
     "compiled on this machine (-O1)" or "virtual machine (why)"."""
     frame_functions(tuple(fixed_points))
     return _MODES[tuple(fixed_points)]
+
+
+def frame_warning(fixed_points=()):
+    """Why the compiled frame Functions installed with the extension are not used and what
+    to do, or None (used, or none installed: Windows, macOS, fixed contacts)."""
+    frame_functions(tuple(fixed_points))
+    return _UNUSABLE.get(tuple(fixed_points))
 
 
 @lru_cache(maxsize=None)

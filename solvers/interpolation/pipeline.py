@@ -179,6 +179,8 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
                     f"{result.diagnostics['contact_force_spike_bw_max']:.1f} body weights in single frames "
                     f"({shown}), next to contact changes: those frames' forces and torques are not "
                     f"estimates to rely on; for smooth forces {smooth}")
+    for why in sorted({w for w in map(framemodel.frame_warning, segment_fixed_points(prob)) if w}):
+        log.warning(f"the physics ran about 1.3x slower than it can: {why}")
     result.diagnostics["warnings"] = list(prob.warnings) + [
         t for lv, t in log.messages[n_messages:] if lv == "WARNING"]
     d = result.diagnostics

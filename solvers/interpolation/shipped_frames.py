@@ -25,6 +25,9 @@ PACKAGE = "videomocap_frames"
 # the Functions the package holds: the frame Functions without fixed contacts
 TAGS = ("frame-none",)
 KINDS = ("values", "jacobians")
+# what a user does about an installed package that cannot be used
+REINSTALL = ("uninstall VideoMocap in Preferences > Add-ons and install it again (or, from the "
+             "repository, rebuild it: tools/build_frames.py)")
 
 
 def library_name(tag, kind):
@@ -56,13 +59,15 @@ def find(tag, key):
     except ImportError:
         return None, f"{PACKAGE} is not installed (it ships in the Linux extension)"
     if getattr(pkg, "KEY", None) != key:
-        return None, (f"{PACKAGE} was built from other sources (key {getattr(pkg, 'KEY', None)}, "
-                      f"these sources {key}): rebuild it (tools/build_frames.py)")
+        # Blender keeps an installed wheel of the same name and version when the extension is
+        # installed again over itself (measured, bpy 5.0); uninstalling first replaces it
+        return None, (f"{PACKAGE} is from another build (key {getattr(pkg, 'KEY', None)}, these "
+                      f"sources {key}): {REINSTALL}")
     folder = os.path.dirname(os.path.abspath(pkg.__file__))
     paths = {k: os.path.join(folder, library_name(tag, k)) for k in KINDS}
     missing = [p for p in paths.values() if not os.path.isfile(p)]
     if missing:
-        return None, f"{PACKAGE} lacks {', '.join(os.path.basename(p) for p in missing)}"
+        return None, f"{PACKAGE} lacks {', '.join(os.path.basename(p) for p in missing)}: {REINSTALL}"
     return paths, ""
 
 

@@ -39,6 +39,7 @@ def _fresh_frame_functions():
     from solvers.interpolation import framemodel
     framemodel.frame_functions.cache_clear()
     framemodel._MODES.clear()
+    framemodel._UNUSABLE.clear()
     sys.modules.pop("videomocap_frames", None)
     return framemodel
 
@@ -110,6 +111,7 @@ def test_the_solvers_run_the_compiled_functions_with_the_virtual_machines_number
     shipped = framemodel.frame_functions(())
     assert framemodel.frame_mode() == "compiled with the extension"
     assert framemodel.frame_mode(("wrist.L",)).startswith("virtual machine (no compiled frame Functions")
+    assert framemodel.frame_warning() is None and framemodel.frame_warning(("wrist.L",)) is None
     from solvers.interpolation import dynamics_link
     from solvers.skeleton import default_bone_lengths
     rng = np.random.default_rng(3)
@@ -131,11 +133,15 @@ def test_a_package_from_other_sources_or_switched_off_is_not_used(wheel, tmp_pat
     monkeypatch.delenv("VIDEOMOCAP_COMPILE", raising=False)
     monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path / "stale", key="0123456789abcdef")))
     assert framemodel.frame_mode().startswith(
-        "virtual machine (videomocap_frames was built from other sources (key 0123456789abcdef")
+        "virtual machine (videomocap_frames is from another build (key 0123456789abcdef")
+    # the user is told what to do, once per solve (tests/solvers would be slow here: the
+    # pipeline's warning is checked below on a short generated clip)
+    assert "uninstall VideoMocap" in framemodel.frame_warning()
     framemodel = _fresh_frame_functions()
     monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path / "good")))
     monkeypatch.setenv("VIDEOMOCAP_COMPILE", "0")
     assert framemodel.frame_mode() == "virtual machine"
+    assert framemodel.frame_warning() is None
 
 
 def test_compiling_on_this_machine_is_reported_as_such(wheel, tmp_path, monkeypatch, framemodel):
@@ -167,6 +173,30 @@ def test_a_library_that_computes_something_else_is_not_used(wheel, tmp_path, mon
     other = ca.Function(vm.name(), ins, [2 * o for o in vm.call(ins)], vm.name_in(), vm.name_out())
     framemodel.compile_into(other, str(pkg / "frame-none-values.so"), "-O0")
     monkeypatch.syspath_prepend(str(tmp_path))
-    assert framemodel.frame_mode() == ("virtual machine (videomocap_frames's values disagree with the "
-                                       "model: reinstall the extension)")
+    assert framemodel.frame_mode().startswith(
+        "virtual machine (videomocap_frames's values disagree with the model: uninstall VideoMocap")
+    assert framemodel.frame_warning().startswith("videomocap_frames's values disagree")
     assert framemodel.frame_functions(()).values.class_name() == "SXFunction"
+
+
+def test_a_stale_package_is_reported_to_the_user_by_the_interpolation(wheel, tmp_path, monkeypatch, framemodel):
+    from solvers.formats import parse_capture
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.interpolation.reference import keyframe_result_from_truth
+    from solvers.log import Log
+    from solvers.scenes.cameras import static_camera
+    from solvers.scenes.capture_builder import make_capture
+    from solvers.scenes.motions import procedural_jump
+    monkeypatch.delenv("VIDEOMOCAP_COMPILE", raising=False)
+    monkeypatch.syspath_prepend(str(_unpack(wheel, tmp_path, key="0123456789abcdef")))
+    m = procedural_jump(fps=15.0)
+    doc, truth = make_capture(m, static_camera(m), keyframes=4, noise_px=0.0, track_noise_px=1.0, seed=0)
+    capture = parse_capture(doc)
+    log = Log()
+    result = interpolate(capture, keyframe_result_from_truth(capture, truth), log)
+    d = result.actors[0].diagnostics
+    assert d["status"] == "converged"
+    assert d["frame_functions"].startswith("virtual machine (videomocap_frames is from another build")
+    said = [t for lv, t in log.messages if lv == "WARNING" and "1.3x slower" in t]
+    assert len(said) == 1 and "uninstall VideoMocap in Preferences > Add-ons and install it again" in said[0]
+    assert said[0] in d["warnings"]
