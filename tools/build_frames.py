@@ -81,9 +81,8 @@ def build_package(dest, flags="-O1", compiler=None):
         try:
             framemodel.compile_into(fns[tag][kind], path, flags, compiler)
         except RuntimeError as ex:
-            raise FramesError(str(ex).replace("VIDEOMOCAP_COMPILE: ", "") +
-                              " (the Linux zip carries the compiled frame Functions: install a "
-                              "C compiler, e.g. gcc, or set CC)") from None
+            raise FramesError(f"{ex} (the Linux zip carries the compiled frame Functions: install a "
+                              "C compiler, e.g. gcc, or name one in CC)") from None
         check_glibc(path)
 
     return shipped_frames.write_package(str(dest), framemodel._cache_key(), compile_to, flags)

@@ -226,7 +226,11 @@ def compiled_function(fn, tag, flags="-O1", compiler=None):
     path = os.path.join(folder, f"{tag}-{_cache_key()}{flags.replace('-', '_')}.so")
     if not os.path.exists(path):
         os.makedirs(folder, exist_ok=True)
-        compile_into(fn, path, flags, compiler)
+        try:
+            compile_into(fn, path, flags, compiler)
+        except RuntimeError as e:
+            hint = "; unset it or set CC" if "no C compiler" in str(e) else ""
+            raise RuntimeError(f"VIDEOMOCAP_COMPILE: {e}{hint}") from None
     return ca.external(fn.name(), path)
 
 
@@ -246,7 +250,7 @@ def compile_into(fn, path, flags="-O1", compiler=None):
     import casadi as ca
     cc = compiler or os.environ.get("CC") or "cc"
     if shutil.which(cc) is None:
-        raise RuntimeError(f"VIDEOMOCAP_COMPILE: no C compiler {cc!r} on the PATH; unset it or set CC")
+        raise RuntimeError(f"no C compiler {cc!r} on the PATH")
     name = fn.name()
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
@@ -260,7 +264,7 @@ def compile_into(fn, path, flags="-O1", compiler=None):
         run = subprocess.run([cc, flags, "-shared", "-fPIC", "-o", so, os.path.join(tmp, f"{name}.c"), "-lm"],
                              capture_output=True, text=True)
         if run.returncode != 0:
-            raise RuntimeError(f"VIDEOMOCAP_COMPILE: {cc} failed on {name}: {run.stderr.strip()[:200]}")
+            raise RuntimeError(f"{cc} failed on {name}: {run.stderr.strip()[:200]}")
         os.replace(so, path)                 # atomic: a half-written library is never loaded
 
 

@@ -200,3 +200,9 @@ def test_a_stale_package_is_reported_to_the_user_by_the_interpolation(wheel, tmp
     said = [t for lv, t in log.messages if lv == "WARNING" and "1.3x slower" in t]
     assert len(said) == 1 and "uninstall VideoMocap in Preferences > Add-ons and install it again" in said[0]
     assert said[0] in d["warnings"]
+
+
+def test_building_without_a_compiler_says_what_to_install(tmp_path):
+    with pytest.raises(build_frames.FramesError, match=r"no C compiler 'no-such-compiler' on the PATH "
+                       r"\(the Linux zip carries the compiled frame Functions: install a C compiler"):
+        build_frames.build_package(tmp_path, "-O0", compiler="no-such-compiler")
