@@ -376,26 +376,21 @@ def frame_functions(fixed_points=()):
     tag, out = _vm_functions(fixed_points)
     patterns = {k[len("pattern_"):]: np.asarray(v, bool) for k, v in out.items() if k.startswith("pattern_")}
     vm = {"values": out["values"], "jacobians": out["jacobians"]}
-    fns, _MODES[fixed_points] = vm, "virtual machine"
+    fns, mode, warning = vm, "virtual machine", None
     flags = compile_flags()
     if flags is not None:
         try:
             fns = {k: compiled_function(f, f"{tag}-{k}", flags) for k, f in vm.items()}
-            _MODES[fixed_points] = f"compiled on this machine ({flags})"
+            mode = f"compiled on this machine ({flags})"
         except Exception as e:             # any failure: the virtual machine still works
             import warnings
             warnings.warn(f"{e}; using casadi's virtual machine", RuntimeWarning, stacklevel=2)
-            fns = vm
     elif os.environ.get("VIDEOMOCAP_COMPILE", "").strip() != "0":
         import casadi as ca
 
         from . import shipped_frames
-        paths, reason = shipped_frames.find(tag, _cache_key())
-        if paths is None:
-            _MODES[fixed_points] = f"virtual machine ({reason})"
-            if shipped_frames.REINSTALL in reason:
-                _UNUSABLE[fixed_points] = reason
-        else:
+        paths, reason, installed = shipped_frames.find(tag, _cache_key())
+        if paths is not None:
             try:
                 loaded = {k: ca.external(f.name(), paths[k]) for k, f in vm.items()}
                 bad = [k for k in vm if not _agree(vm[k], loaded[k])]
@@ -403,19 +398,18 @@ def frame_functions(fixed_points=()):
                     reason = (f"{shipped_frames.PACKAGE}'s {bad[0]} disagree with the model: "
                               f"{shipped_frames.REINSTALL}")
                 else:
-                    fns, reason = loaded, None
-                    _MODES[fixed_points] = "compiled with the extension"
+                    fns, mode = loaded, "compiled with the extension"
             except Exception as e:         # a library this system cannot load
                 reason = f"{shipped_frames.PACKAGE} did not load ({e}): {shipped_frames.REINSTALL}"
-            if reason is not None:
-                _MODES[fixed_points] = f"virtual machine ({reason})"
-                _UNUSABLE[fixed_points] = reason
-                fns = vm
+        if fns is vm:
+            mode = f"virtual machine ({reason})"
+            warning = reason if installed else None
+    _MODES[fixed_points] = (mode, warning)
     return FrameFunctions(fns["values"], fns["jacobians"], patterns)
 
 
+# fixed points -> (how frame_functions evaluates, the user's warning or None)
 _MODES = {}
-_UNUSABLE = {}
 
 
 def _agree(vm, compiled, rtol=1e-9):
@@ -444,14 +438,14 @@ def frame_mode(fixed_points=()):
     """How :func:`frame_functions` evaluates (for diagnostics): "compiled with the extension",
     "compiled on this machine (-O1)" or "virtual machine (why)"."""
     frame_functions(tuple(fixed_points))
-    return _MODES[tuple(fixed_points)]
+    return _MODES[tuple(fixed_points)][0]
 
 
 def frame_warning(fixed_points=()):
     """Why the compiled frame Functions installed with the extension are not used and what
     to do, or None (used, or none installed: Windows, macOS, fixed contacts)."""
     frame_functions(tuple(fixed_points))
-    return _UNUSABLE.get(tuple(fixed_points))
+    return _MODES[tuple(fixed_points)][1]
 
 
 @lru_cache(maxsize=None)

@@ -51,24 +51,27 @@ def find(tag, key):
         ``{"values": path, "jacobians": path}`` when usable.
     reason : str
         Empty when usable, else what is missing or stale.
+    installed : bool
+        Whether the package is installed (then an unusable one is worth telling the
+        user about: :data:`REINSTALL` ends ``reason``).
     """
     if tag not in TAGS:
-        return None, f"no compiled frame Functions for {tag} (fixed contacts)"
+        return None, f"no compiled frame Functions for {tag} (fixed contacts)", False
     try:
         pkg = importlib.import_module(PACKAGE)
     except ImportError:
-        return None, f"{PACKAGE} is not installed (it ships in the Linux extension)"
+        return None, f"{PACKAGE} is not installed (it ships in the Linux extension)", False
     if getattr(pkg, "KEY", None) != key:
         # Blender keeps an installed wheel of the same name and version when the extension is
         # installed again over itself (measured, bpy 5.0); uninstalling first replaces it
         return None, (f"{PACKAGE} is from another build (key {getattr(pkg, 'KEY', None)}, these "
-                      f"sources {key}): {REINSTALL}")
+                      f"sources {key}): {REINSTALL}"), True
     folder = os.path.dirname(os.path.abspath(pkg.__file__))
     paths = {k: os.path.join(folder, library_name(tag, k)) for k in KINDS}
     missing = [p for p in paths.values() if not os.path.isfile(p)]
     if missing:
-        return None, f"{PACKAGE} lacks {', '.join(os.path.basename(p) for p in missing)}: {REINSTALL}"
-    return paths, ""
+        return None, f"{PACKAGE} lacks {', '.join(os.path.basename(p) for p in missing)}: {REINSTALL}", True
+    return paths, "", True
 
 
 def write_package(dest, key, compile_to, flags="-O1"):

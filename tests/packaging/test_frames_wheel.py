@@ -39,7 +39,6 @@ def _fresh_frame_functions():
     from solvers.interpolation import framemodel
     framemodel.frame_functions.cache_clear()
     framemodel._MODES.clear()
-    framemodel._UNUSABLE.clear()
     sys.modules.pop("videomocap_frames", None)
     return framemodel
 
