@@ -44,6 +44,18 @@ keyframes, every ground contact one moment long.  This machine's are in
 "Session 9").  The moments lie seconds apart, so the camera frames a larger
 area than for the clips above.
 
+``--lines`` measures the focal length the way the add-on's **Focal Length from
+Lines** does instead (``solvers.keyframes.vanishing``): the horizontal edges of two
+walls at right angles behind the actor (at 30 and 120 degrees to the camera's
+view; two or four edges a wall, from its floor line up to 1.8 m, up to 3 m
+long; ``solvers.scenes.wall_edges``), their endpoints with the points' noise; then the
+unknown-pose solve with that focal length given (joint error after one
+similarity alignment, as for the unknown camera); ``--line-sigma`` gives the
+endpoints their own noise (sharp edges are marked more precisely than joints).
+Edges on the floor alone are
+seen too obliquely by this 1.2 m high, nearly level camera: a 2 m floor square
+under the actor gave 5-19 % (``docs/design/keyframes.md``, "Session 16").
+
 Targets (issue 3), at sigma = 2 px and 8 keyframes: joint error <= 2.5 cm
 (known camera) and <= 3 cm (unknown focal), focal error <= 3 %, bone
 lengths within 1.5 cm, <= 0.3 s for 10 keyframes.
@@ -111,19 +123,33 @@ def similarity_align(A, B):
     return s * (B - mb) @ R.T + ma
 
 
+LINE_SIGMA = None   # px of noise on the scene lines' endpoints; None: the points' noise
+
+
 def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
     cam = scenes.static_camera(motion, WIDTH, HEIGHT, azimuth_deg=azimuth)
     known = camera_kind == "known"
+    lines = camera_kind.startswith("lines")
     doc, gt = scenes.make_capture(motion, cam, keyframes=K, noise_px=noise, seed=seed,
-                                  extrinsics="static" if known else "none", known_focal=known,
+                                  extrinsics="static" if known else "none", known_focal=known or lines,
                                   known_soles=given_soles)
+    if lines:
+        from solvers.keyframes.vanishing import focal_from_lines
+        rng = np.random.default_rng(1000 + seed)
+        ls = noise if LINE_SIGMA is None else LINE_SIGMA
+        la, lb = (x + rng.normal(0.0, ls, x.shape)
+                  for x in scenes.wall_edges(motion, cam, int(camera_kind[5:])))
+        measured = focal_from_lines(la, lb, cam.principal_px, sigma_px=max(ls, 1.0))
+        if measured.focal_px is None:
+            raise RuntimeError(f"{motion.name}: {measured.message}")
+        doc["camera"]["focal_px"] = measured.focal_px
     problem = build_problem(parse_capture(doc))
     t0 = time.perf_counter()
     sol = solve_problem(problem)
     dt = time.perf_counter() - t0
     G = gt.points[[gt.index(f) for f in problem.frames]]
     X = sol.points
-    if not known:
+    if not known:  # unknown pose (and focal): one similarity alignment
         X = similarity_align(G.reshape(-1, 3), X.reshape(-1, 3)).reshape(G.shape)
     joint = float(np.mean(np.linalg.norm(X - G, axis=-1)))
     bone = np.abs(sol.lengths - gt.lengths)
@@ -138,7 +164,7 @@ def table(rows):
     print(head)
     print("-" * len(head))
     for r in rows:
-        focal = f"{100 * r['focal']:8.2f}" if r["camera"] == "unknown" else f"{'-':>8s}"
+        focal = f"{100 * r['focal']:8.2f}" if r["camera"] != "known" else f"{'-':>8s}"
         print(f"{r['motion']:16s} {r['camera']:8s} {r['sigma']:5.1f} {r['K']:3d} {100 * r['joint']:9.2f} "
               f"{100 * r['bone_mean']:6.2f} /{100 * r['bone_max']:5.2f} {focal} {r['time']:7.3f} {r['warn']:5.1f}")
 
@@ -154,9 +180,16 @@ def main():
     parser.add_argument("--given-soles", action="store_true",
                         help="give the solve the recordings' sole heights (sole_heights_m), as a user "
                              "who knows the footwear would")
+    parser.add_argument("--lines", action="store_true",
+                        help="the focal length measured from 2 and 4 wall edges a direction "
+                             "(Focal Length from Lines) instead of the known and unknown cameras")
+    parser.add_argument("--line-sigma", type=float, default=None,
+                        help="with --lines: noise (px) of the lines' endpoints (default: the points' sigma)")
     parser.add_argument("--moments", type=Path, default=None,
                         help="measure on the CMU clips' moments in this directory (clips_*.txt, offsets_*.txt)")
     args = parser.parse_args()
+    global LINE_SIGMA
+    LINE_SIGMA = args.line_sigma
     if args.moments is not None:
         motions = load_moments(args.moments)
         if motions is None:
@@ -176,9 +209,10 @@ def main():
     sigmas = args.sigma if args.sigma is not None else ([2.0] if args.quick else [0.0, 1.0, 2.0, 4.0])
     Ks = args.keyframes if args.keyframes is not None else ([8] if args.quick else [6, 8, 10])
     rows = []
+    kinds = ("lines2", "lines4") if args.lines else ("known", "unknown")
     run_one(motions[0][1], motions[0][2], "known", 0.0, 6, 0)      # warm-up (casadi functions)
     for name, m, az in motions:
-        for kind in ("known", "unknown"):
+        for kind in kinds:
             for sigma in sigmas:
                 for K in Ks:
                     seeds = range(args.seeds) if sigma > 0 else range(1)
@@ -192,12 +226,12 @@ def main():
     if tgt:
         print("\nat sigma 2 px, 8 keyframes (targets: known <= 2.5 cm, unknown <= 3 cm, focal <= 3 %, "
               "bones <= 1.5 cm):")
-        for kind in ("known", "unknown"):
+        for kind in kinds:
             sel = [r for r in tgt if r["camera"] == kind]
             if sel:
                 print(f"  {kind:8s} joint {100 * np.mean([r['joint'] for r in sel]):.2f} cm, "
                       f"bone max {100 * max(r['bone_max'] for r in sel):.2f} cm"
-                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %" if kind == "unknown" else "")
+                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %" if kind != "known" else "")
                       + (f"; median over the {len(sel)} clips {100 * np.median([r['joint'] for r in sel]):.2f} cm"
                          if args.moments is not None else ""))
 

@@ -13,7 +13,9 @@ skeleton points as dots and the bones between them as lines:
 * names: of the selected points (and the point to place next while Place
   Joints runs), of all, or none (``scene.videomocap.overlay_labels``);
 * a legend of the colours, the actor and the keyframe's progress in the
-  bottom-left corner.
+  bottom-left corner;
+* the scene lines a static camera's focal length is measured from
+  (:mod:`.scene_lines`), direction A reddish purple, B yellow, each named.
 
 Markers map to the region through its View2D, which the Clip Editor keeps in
 frame units (0..1 across the frame, y up) whatever the zoom and pan. Only reads data; draws nothing
@@ -29,6 +31,7 @@ from gpu_extras.batch import batch_for_shader
 
 from ..solvers import names
 from . import annotation as ann
+from . import scene_lines
 from .operators.placement_ops import marker_to_region, placement_state
 
 # Okabe-Ito colours: distinguishable with the common colour-vision deficiencies.
@@ -44,6 +47,7 @@ HINT_LABELS = {
     "parallel": "parallel to image",
     None: "no hint",
 }
+LINE_COLORS = {"A": (0.80, 0.47, 0.65), "B": (0.94, 0.89, 0.26)}
 _OUTLINE = (0.0, 0.0, 0.0)
 _NEXT_COLOR = (1.0, 0.45, 0.75)
 _INACTIVE_ALPHA = 0.45
@@ -143,6 +147,26 @@ def skeleton_geometry(clip, actor, frame, to_region):
     return points, bones, key
 
 
+def line_geometry(clip, frame, to_region):
+    """The scene lines at ``frame``: ``[(direction, name, (x0, y0), (x1, y1)), ...]`` in
+    region pixels (complete lines only; ``to_region`` as for :func:`skeleton_geometry`)."""
+    lines = scene_lines.read_line_markers(clip, frame, strict=False)
+    return [(d, f"{d}{n}", tuple(to_region(a)), tuple(to_region(b)))
+            for d in scene_lines.DIRECTIONS for n, (a, b) in sorted(lines[d].items())]
+
+
+def _draw_lines(region, clip, frame, scale):
+    geometry = line_geometry(clip, frame, lambda co: marker_to_region(region, co))
+    if not geometry:
+        return
+    _lines([(p, q) for _, _, p, q in geometry], (*_OUTLINE, 0.8), 4.0 * scale, region)
+    for d in scene_lines.DIRECTIONS:
+        _lines([(p, q) for dd, _, p, q in geometry if dd == d], (*LINE_COLORS[d], 1.0), 2.0 * scale, region)
+    size = int(12 * scale)
+    for d, name, p, q in geometry:
+        _text(0.5 * (p[0] + q[0]) + 6 * scale, 0.5 * (p[1] + q[1]), name, (*LINE_COLORS[d], 1.0), size)
+
+
 def _draw_actor(region, clip, actor, frame, active, labels, scale):
     def to_region(co):
         return marker_to_region(region, co)
@@ -212,6 +236,8 @@ def draw_overlay():
     scale = _ui_scale()
     gpu.state.blend_set('ALPHA')
     try:
+        if settings.camera_mode in ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN"):
+            _draw_lines(region, clip, frame, scale)
         order = [a for a in data.actors if a != active] + ([active] if active else [])
         shown = None
         for actor in order:

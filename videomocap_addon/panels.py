@@ -9,7 +9,7 @@ import bpy
 
 from ..solvers import names
 from . import annotation as ann
-from . import camera_io
+from . import camera_io, scene_lines
 from .capture_io import tracking_object
 from .overlay import HINT_LABELS
 
@@ -296,12 +296,15 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
             # first guess, solvers.keyframes.solve.focal_guess: 1.1 x the longer image side,
             # 38 mm full-frame for 4:3, 41 mm for 16:9 (docs/design/keyframes.md, "Session 11")
             col.label(text="Assumed lens: about 40 mm", icon='INFO')
-            col.label(text="Set Known Focal if the lens is known")
+            col.label(text="Set Known Focal if the lens is known,")
+            col.label(text="or measure it from Scene Lines below")
         elif mode == "STATIC_KNOWN":
             col.label(text=f"Focal: {tcam.focal_length:.1f} mm = "
                       f"{tcam.focal_length_pixels:.0f} px")
             col.prop(tcam, "focal_length")
             col.prop(tcam, "sensor_width")
+        if mode in ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN"):
+            _draw_scene_lines(layout, context, clip)
         if mode in ("STATIC_POSED", "MOVING"):
             col.prop(settings, "camera_object")
         if mode == "MOVING":
@@ -315,6 +318,17 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
             box.operator("clip.set_plane", text="Set Floor", icon='AXIS_TOP').plane = 'FLOOR'
         for level, message in camera_io.camera_warnings(context.scene, clip, settings):
             _wrapped(layout, message, _LEVEL_ICONS[level])
+
+
+def _draw_scene_lines(layout, context, clip):
+    """The scene lines a static camera's focal length can be measured from."""
+    box = layout.box()
+    na, nb = scene_lines.line_counts(clip, ann.current_clip_frame(context.scene, clip))
+    box.label(text=f"Scene Lines: A {na}, B {nb}", icon='IPO_LINEAR')
+    row = box.row(align=True)
+    row.operator("videomocap.add_line", text="Add Line A").direction = 'A'
+    row.operator("videomocap.add_line", text="Add Line B").direction = 'B'
+    box.operator("videomocap.focal_from_lines", icon='CAMERA_DATA')
 
 
 class VIDEOMOCAP_PT_overlay(_Panel, bpy.types.Panel):

@@ -17,7 +17,9 @@ order the pipeline runs them:
 ``lm``         a Levenberg–Marquardt solver on block-assembled normal equations;
 ``fit``        step 2: the constrained problem in the skeleton's coordinates;
 ``solve``      one actor's solve, step by step, with its diagnostics;
-``pipeline``   :func:`solve_keyframes`, the stage the command line calls.
+``pipeline``   :func:`solve_keyframes`, the stage the command line calls;
+``vanishing``  the focal length from scene lines (the add-on's Focal Length
+               from Lines), apart from the solve.
 
 Design notes and measured figures: ``docs/design/keyframes.md``.
 """

@@ -19,6 +19,7 @@ Building blocks, usable one by one:
 - :func:`make_capture` (capture document + :class:`GroundTruth`).
 - :func:`render_video` (textured capsule body, OpenCV imported on use).
 - :func:`make_scene` (all of it, writing ``capture.json`` and ``video.mp4``).
+- :func:`wall_edges` (scene edges to measure a focal length from).
 
 Conventions: world metres, Z up, ground ``z = 0``; camera ``x_cam = R x + t``
 with OpenCV axes; pixels from the image's top-left corner; frames numbered
@@ -33,6 +34,7 @@ from .projection import camera_depths, project, to_camera
 from .capture_builder import GroundTruth, bone_direction_labels, keyframe_frames, make_capture
 from .render import VideoWriteError, body_capsules, point_visibility, render_background, render_frame, render_video
 from .scene import CAMERA_PRESETS, Scene, make_scene
+from .lines import wall_edges
 
 __all__ = [
     "GRAVITY", "Motion", "contact_intervals", "procedural_jump", "procedural_walk",
@@ -43,5 +45,5 @@ __all__ = [
     "GroundTruth", "bone_direction_labels", "keyframe_frames", "make_capture",
     "VideoWriteError", "body_capsules", "point_visibility", "render_background", "render_frame",
     "render_video",
-    "CAMERA_PRESETS", "Scene", "make_scene",
+    "CAMERA_PRESETS", "Scene", "make_scene", "wall_edges",
 ]

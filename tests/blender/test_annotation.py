@@ -27,7 +27,7 @@ _spec.loader.exec_module(_load)
 h = _load.helper("annotation_scene")
 
 ROOT = Path(__file__).resolve().parents[2]
-MY_OPERATOR_MODULES = ("annotation_ops", "placement_ops", "keypoint_ops")
+MY_OPERATOR_MODULES = ("annotation_ops", "placement_ops", "keypoint_ops", "lens_ops")
 
 
 @pytest.fixture(scope="session")

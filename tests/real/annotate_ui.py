@@ -65,6 +65,8 @@ def prepare():
         "visible": {str(f): truth.visible[f - 1].tolist() for f in actor["keyframes"]},
         "bone_directions": actor["bone_directions"],
         "height_m": scene.motion.height_m, "mass_kg": scene.motion.mass_kg,
+        "focal_px": float(scene.camera.focal_px[0]),
+        "lines": _tile_edges(scene),
     }
     coco = {"images": [], "annotations": [], "categories": [{
         "id": 1, "name": "person", "keypoints": [
@@ -95,6 +97,26 @@ def prepare():
     print(f"wrote {scene.video_path}, {TRUTH}")
 
 
+def _tile_edges(scene):
+    """Two edges of the rendered floor's 0.5 m tiles along each world axis, in front of the
+    wall, as capture pixels ``[A, B]`` (each two lines of two endpoints): what a user marks
+    for Focal Length from Lines."""
+    import numpy as np
+    from solvers.scenes.projection import project_camera_points
+
+    cam = scene.camera
+    a = [[[-1.5, -1.0, 0.0], [-1.5, 2.0, 0.0]], [[1.0, 0.0, 0.0], [1.0, 2.5, 0.0]]]
+    b = [[[-2.0, 0.5, 0.0], [1.5, 0.5, 0.0]], [[-2.0, -0.5, 0.0], [1.0, -0.5, 0.0]]]
+    out = []
+    for lines in (a, b):
+        Xc = np.array(lines) @ cam.R[0].T + cam.t[0]
+        out.append(project_camera_points(Xc[None], cam.focal_px[:1], cam.principal_px)[0])
+    uv = np.concatenate(out).reshape(-1, 2)
+    if not np.all((uv > 5) & (uv < [WIDTH - 5, HEIGHT - 5])):
+        raise SystemExit("a floor tile edge leaves the image: change _tile_edges")
+    return [o.tolist() for o in out]
+
+
 # ---------------------------------------------------------------- step 2 (Blender)
 
 def blender_main():
@@ -122,7 +144,7 @@ def _override(bpy, area=None, region=None):
 
 DOC_IMAGES = os.path.join(ROOT, "docs", "images")
 DOC_SHOTS = ("annotate_placing.png", "annotate_keyframe.png", "annotate_contacts.png",
-             "annotate_camera.png")
+             "annotate_camera.png", "annotate_lines_focal.png")
 
 
 def _snap(bpy, name, checks):
@@ -434,6 +456,52 @@ def _steps(bpy, checks):
     warnings = camera_io.camera_warnings(scene, bpy.data.movieclips[0], scene.videomocap)
     checks.check("camera not solved is reported", warnings and "camera not solved" in
                  warnings[0][1], warnings[0][1] if warnings else "no warning")
+    scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
+
+    # -- scene lines: the focal length from two floor tile edges a direction
+    clip = bpy.data.movieclips[0]
+    ui.goto(scene, 1)
+    lines_mod = import_module(_addon_package(bpy) + ".videomocap_addon.scene_lines")
+    overlay = import_module(_addon_package(bpy) + ".videomocap_addon.overlay")
+    for direction, edges in zip("AB", truth["lines"]):
+        for i, (p0, p1) in enumerate(edges, start=1):
+            with _override(bpy):
+                bpy.ops.videomocap.add_line(direction=direction)
+            obj = lines_mod.lines_object(clip)
+            for end, (u, v) in (("start", p0), ("end", p1)):
+                obj.tracks[f"{direction}{i}.{end}"].markers.find_frame(1).co = (u / WIDTH, 1 - v / HEIGHT)
+    with _override(bpy):
+        bpy.ops.clip.view_all(fit_view=True)
+    _scroll_sidebar(bpy, area, 1)
+    yield 0.5
+    _snap(bpy, "annotate_lines.png", checks)
+    shot = bpy.data.images.load(os.path.join(OUT, "annotate_lines.png"))
+    sw, sh = shot.size
+    px = list(shot.pixels)
+    hits, total = 0, 0
+    for direction, edges in zip("AB", truth["lines"]):
+        want = overlay.LINE_COLORS[direction]
+        for p0, p1 in edges:
+            for s_ in (0.3, 0.7):
+                x, y = _to_window(area, clip, [p0[0] + s_ * (p1[0] - p0[0]), p0[1] + s_ * (p1[1] - p0[1])])
+                best = 1.0
+                for dx in range(-2, 3):
+                    for dy in range(-2, 3):
+                        i = 4 * ((int(round(y)) + dy) * sw + int(round(x)) + dx)
+                        best = min(best, max(abs(px[i + k] - want[k]) for k in range(3)))
+                total += 1
+                hits += best < 0.12
+    bpy.data.images.remove(shot)
+    checks.check("the overlay draws the scene lines in their colours", hits == total,
+                 f"{hits}/{total} line points coloured")
+    with _override(bpy):
+        bpy.ops.videomocap.focal_from_lines()
+    got = clip.tracking.camera.focal_length_pixels
+    checks.check("Focal Length from Lines sets the clip's focal length",
+                 abs(got / truth["focal_px"] - 1) < 2e-3 and scene.videomocap.camera_mode == "STATIC_KNOWN",
+                 f"{got:.2f} px against {truth['focal_px']:.2f}, camera {scene.videomocap.camera_mode}")
+    yield 0.3
+    _snap(bpy, "annotate_lines_focal.png", checks)
     scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
 
     # -- COCO keypoints into a second actor

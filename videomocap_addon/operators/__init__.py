@@ -1,8 +1,8 @@
 """The add-on's operators, one module per job, registered in order."""
 
-from . import annotation_ops, io_ops, result_ops, solve_ops
+from . import annotation_ops, io_ops, lens_ops, result_ops, solve_ops
 
-modules = (annotation_ops, io_ops, result_ops, solve_ops)
+modules = (annotation_ops, io_ops, lens_ops, result_ops, solve_ops)
 
 
 def register():

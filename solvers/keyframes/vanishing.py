@@ -1,0 +1,210 @@
+"""The focal length of a static camera from lines marked in the scene.
+
+The keyframes' joints do not tell a static camera's focal length: the view of
+a person a few metres away is nearly orthographic, and the focal length and
+the depth trade off (docs/design/keyframes.md, "Session 11").  The scene
+often does: floor tiles, a court's markings, a wall's edges.  Lines that are
+parallel in the world meet in the image at the vanishing point of their
+direction; for two perpendicular directions with vanishing points ``v1`` and
+``v2`` (pixels, relative to the principal point ``c``) the pinhole camera has
+
+    f^2 = -(v1 - c) . (v2 - c)
+
+(the rays ``(v - c, f)`` of perpendicular directions are perpendicular).  Each
+vanishing point is the least-squares meeting point of its lines (the smallest
+singular vector of their normalised homogeneous equations, which also
+represents a point at infinity); the uncertainty of ``f`` comes from moving
+every endpoint by ``sigma_px``.
+
+Used by the add-on's **Focal Length from Lines** (Camera panel), which writes
+the result into the clip's camera as a known focal length.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["LinesFocal", "focal_from_lines", "MIN_LINE_PX", "POOR_REL_STD"]
+
+MIN_LINE_PX = 10.0      # a marked line shorter than this has no direction to speak of
+POOR_REL_STD = 0.05     # above this relative uncertainty the result is a warning, not a measurement
+
+
+@dataclass
+class LinesFocal:
+    """Outcome of :func:`focal_from_lines`.
+
+    Attributes
+    ----------
+    focal_px : float or None
+        None when the lines do not give one (``status`` "failed").
+    rel_std : float
+        Relative standard deviation of ``focal_px`` for ``sigma_px`` of
+        endpoint error (``inf`` when failed).
+    vanishing_points : ndarray (2, 3)
+        Homogeneous vanishing points of the two directions (pixels, last
+        coordinate 1 for a finite point, 0 at infinity), unit norm.
+    status : str
+        ``"ok"``, ``"poor"`` (``rel_std`` above :data:`POOR_REL_STD`) or ``"failed"``.
+    message : str
+        What was found, or what to change in the lines.
+    """
+
+    focal_px: object
+    rel_std: float
+    vanishing_points: np.ndarray
+    status: str
+    message: str
+    line_residuals_px: list = field(default_factory=list)
+
+
+def _check_lines(lines, name):
+    a = np.asarray(lines, float)
+    if a.ndim != 3 or a.shape[1:] != (2, 2):
+        raise ValueError(f"{name}: expected lines as an array of shape (n, 2, 2) "
+                         f"(n lines, two endpoints, u and v in pixels), got shape {a.shape}")
+    if len(a) < 2:
+        raise ValueError(f"{name}: a direction needs at least 2 lines to meet, got {len(a)}; "
+                         "mark another line of the same direction")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: endpoints must be finite numbers")
+    lengths = np.linalg.norm(a[:, 1] - a[:, 0], axis=-1)
+    short = np.flatnonzero(lengths < MIN_LINE_PX)
+    if len(short):
+        raise ValueError(f"{name}: line {int(short[0]) + 1} is {lengths[short[0]]:.1f} px long; "
+                         f"make each line at least {MIN_LINE_PX:g} px, as long as the edge it follows")
+    return a
+
+
+def _vanishing_point(lines, scale):
+    """Homogeneous meeting point (3,) of lines (n, 2, 2) given in coordinates divided by ``scale``."""
+    p = np.concatenate([lines[:, 0] / scale, np.ones((len(lines), 1))], axis=1)
+    q = np.concatenate([lines[:, 1] / scale, np.ones((len(lines), 1))], axis=1)
+    ell = np.cross(p, q)
+    ell = ell / np.linalg.norm(ell[:, :2], axis=1, keepdims=True)
+    _, _, vt = np.linalg.svd(ell)
+    v = vt[-1]
+    return v / np.linalg.norm(v)
+
+
+def _focal(lines_1, lines_2, principal, scale):
+    """``(f^2, v1, v2)``; f^2 in pixels squared, v homogeneous in scaled coordinates."""
+    c = np.asarray(principal, float)
+    v1 = _vanishing_point(lines_1 - c, scale)
+    v2 = _vanishing_point(lines_2 - c, scale)
+    # f^2 / scale^2 = -(x1 x2 + y1 y2) / (w1 w2), written without dividing by w
+    num = -(v1[0] * v2[0] + v1[1] * v2[1])
+    den = v1[2] * v2[2]
+    return num, den, v1, v2
+
+
+def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
+    """Focal length (pixels) from lines along two perpendicular directions of the scene.
+
+    Parameters
+    ----------
+    lines_1, lines_2 : array_like, shape (n, 2, 2)
+        Lines of each direction (e.g. the floor's lengthwise and crosswise
+        edges), ``n >= 2``, each as two endpoints ``(u, v)`` in image pixels
+        (origin top left, as the capture's points).  Lens distortion must be
+        removed already.
+    principal_px : array_like, shape (2,)
+        Principal point (pixels).
+    sigma_px : float
+        Endpoint error (pixels) the uncertainty is given for.
+
+    Returns
+    -------
+    LinesFocal
+        ``status`` "failed" (``focal_px`` None) when a direction's lines are
+        parallel in the image, or the two directions' vanishing points lie
+        on the same side of the principal point (then they are not
+        perpendicular in the scene); the message says which.
+
+    Raises
+    ------
+    ValueError
+        Malformed input: shapes, fewer than two lines a direction, a line
+        shorter than :data:`MIN_LINE_PX`, a non-positive ``sigma_px``.
+    """
+    a = _check_lines(lines_1, "lines_1")
+    b = _check_lines(lines_2, "lines_2")
+    c = np.asarray(principal_px, float)
+    if c.shape != (2,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"principal_px: expected two finite pixel coordinates, got {principal_px!r}")
+    if not (np.isfinite(sigma_px) and sigma_px > 0):
+        raise ValueError(f"sigma_px: expected a positive endpoint error in pixels, got {sigma_px!r}")
+    scale = float(max(np.abs(np.concatenate([a, b]).reshape(-1, 2) - c).max(), 1.0))
+    num, den, v1, v2 = _focal(a, b, c, scale)
+    vps = np.stack([_homogeneous_px(v1, c, scale), _homogeneous_px(v2, c, scale)])
+    residuals = [_residuals(a, vps[0]), _residuals(b, vps[1])]
+    for i, (v, lines) in enumerate(((v1, a), (v2, b)), start=1):
+        # a vanishing point beyond 1000 image sizes: the lines are parallel in
+        # the image, their direction parallel to the image plane
+        if abs(v[2]) < 1e-3 * np.linalg.norm(v[:2]):
+            return LinesFocal(None, np.inf, vps, "failed",
+                              f"the lines of direction {i} are parallel in the image: that direction "
+                              "runs across the view and gives no focal length; mark edges that "
+                              "recede from the camera (converge in the image)", residuals)
+    f2 = num / den * scale ** 2
+    if not f2 > 0:
+        return LinesFocal(None, np.inf, vps, "failed",
+                          "the two directions' vanishing points lie on the same side of the image "
+                          "centre, so they are not perpendicular in the scene: mark two directions "
+                          "at right angles (e.g. a floor's lengthwise and crosswise edges)", residuals)
+    f = float(np.sqrt(f2))
+    rel = _relative_std(a, b, c, scale, f, sigma_px)
+    status = "ok" if rel <= POOR_REL_STD else "poor"
+    n1, n2 = len(a), len(b)
+    message = (f"focal length {f:.0f} px from {n1} + {n2} lines, about ±{100 * rel:.1f} % "
+               f"for {sigma_px:g} px of error in the endpoints")
+    if status == "poor":
+        message += ("; poorly determined: mark longer lines, more of them, or edges that converge "
+                    "more steeply")
+    return LinesFocal(f, rel, vps, status, message, residuals)
+
+
+def _homogeneous_px(v, c, scale):
+    """A vanishing point in scaled, centred coordinates -> pixels, unit-norm homogeneous."""
+    out = np.array([v[0] * scale + c[0] * v[2], v[1] * scale + c[1] * v[2], v[2]])
+    return out / np.linalg.norm(out)
+
+
+def _residuals(lines, vp):
+    """Distance (px) of each line's far endpoint from the line through its near endpoint and ``vp``."""
+    out = []
+    for p, q in lines:
+        if abs(vp[2]) < 1e-12:
+            d = vp[:2]
+        else:
+            d = vp[:2] / vp[2] - p
+        n = np.linalg.norm(d)
+        if n < 1e-12:
+            out.append(0.0)
+            continue
+        d = d / n
+        e = q - p
+        out.append(float(abs(e[0] * d[1] - e[1] * d[0])))
+    return out
+
+
+def _relative_std(a, b, c, scale, f, sigma):
+    """Relative std of f when every endpoint coordinate has error ``sigma`` (central differences)."""
+    h = 1e-3 * sigma
+    grads = []
+    for which in (0, 1):
+        base = (a, b)[which]
+        for idx in np.ndindex(base.shape):
+            vals = []
+            for s in (h, -h):
+                m = base.copy()
+                m[idx] += s
+                la, lb = (m, b) if which == 0 else (a, m)
+                num, den, _, _ = _focal(la, lb, c, scale)
+                f2 = num / den * scale ** 2
+                vals.append(np.sqrt(f2) if f2 > 0 else np.nan)
+            grads.append((vals[0] - vals[1]) / (2 * h))
+    g = np.array(grads)
+    if not np.all(np.isfinite(g)):
+        return float("inf")
+    return float(np.sqrt(np.sum((g * sigma) ** 2)) / f)

@@ -1,0 +1,122 @@
+"""The focal length of a static camera from lines marked in the scene.
+
+* ``videomocap.add_line`` adds a line (two markers of the tracking object
+  ``scene_lines.LINES_OBJECT``) of direction A or B at the current frame, to be
+  moved onto an edge of the scene.
+* ``videomocap.focal_from_lines`` measures the focal length from the lines
+  (``solvers.keyframes.vanishing``) and writes it into the clip's camera
+  (Track > Camera), switching Static, Unknown Focal to Static, Known Focal.
+
+Both need a movie clip; both are undoable and change nothing but the lines
+object (``add_line``) or the clip's focal length and the camera mode
+(``focal_from_lines``), which on bad lines stays as it was.
+"""
+
+import bpy
+from bpy.props import EnumProperty, IntProperty
+
+from ...solvers.keyframes.vanishing import focal_from_lines
+from .. import annotation as ann
+from .. import camera_io, capture_io, scene_lines
+from .. import conversions as conv
+from .annotation_ops import _ClipOperator, frame_or_current
+
+STATIC_MODES = ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN")
+
+
+class VIDEOMOCAP_OT_add_line(_ClipOperator, bpy.types.Operator):
+    """Add a scene line of direction A or B at the current frame: two selected markers
+    to move onto a straight edge (G). Requires a movie clip; does not change the frame"""
+
+    bl_idname = "videomocap.add_line"
+    bl_label = "Add Line"
+    bl_description = ("Add two markers for a straight edge of the scene along direction A or B "
+                      "(two perpendicular directions, e.g. a floor's edges); move them onto the edge")
+
+    direction: EnumProperty(name="Direction", items=[
+        ("A", "A", "The first direction, e.g. the floor's lengthwise edges"),
+        ("B", "B", "The direction at right angles to A, e.g. the floor's crosswise edges"),
+    ])
+    frame: IntProperty(name="Frame", default=0, min=0, description="Clip frame (0: the current frame)")
+
+    def execute(self, context):
+        clip = capture_io.active_clip(context)
+        try:
+            frame = ann.check_frame(clip, frame_or_current(context, clip, self.frame), "frame")
+            name = scene_lines.add_line(clip, self.direction, frame)
+        except (ann.AnnotationError, scene_lines.LinesError) as err:
+            self.report({'ERROR'}, str(err))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"line {name} added at frame {frame}: move its two markers "
+                    f"({name}.start, {name}.end) onto a straight edge along direction {self.direction}")
+        return {'FINISHED'}
+
+
+class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
+    """Measure the focal length from the scene lines (two or more of each direction) and
+    set it as the clip's focal length (Static, Known Focal). Requires a movie clip and a
+    static camera mode; does not change the frame or any annotation"""
+
+    bl_idname = "videomocap.focal_from_lines"
+    bl_label = "Focal Length from Lines"
+    bl_description = ("Measure the focal length where the marked lines of the two directions "
+                      "meet (their vanishing points) and use it as the clip's known focal length")
+
+    frame: IntProperty(name="Frame", default=0, min=0,
+                       description="Clip frame whose markers are read (0: the current frame)")
+
+    @classmethod
+    def poll(cls, context):
+        if not super().poll(context):
+            return False
+        if context.scene.videomocap.camera_mode not in STATIC_MODES:
+            cls.poll_message_set("For a static camera: set Camera to Static, Unknown Focal or "
+                                 "Static, Known Focal (a solved or posed camera has its own lens)")
+            return False
+        clip = capture_io.active_clip(context)
+        na, nb = scene_lines.line_counts(clip, ann.current_clip_frame(context.scene, clip))
+        if na < 2 or nb < 2:
+            cls.poll_message_set(f"Mark at least 2 lines of each direction (now A {na}, B {nb}): "
+                                 "Add Line A / Add Line B")
+            return False
+        return True
+
+    def execute(self, context):
+        clip = capture_io.active_clip(context)
+        settings = context.scene.videomocap
+        tcam = clip.tracking.camera
+        try:
+            width, height = camera_io.clip_size(clip)
+            frame = frame_or_current(context, clip, self.frame)
+            focal0, principal = conv.tracking_camera_intrinsics(tcam, width, height)
+            lens = conv.lens_from_tracking_camera(tcam, width, height)
+            result = None
+            # undistortion depends on the focal length: with a distorted lens
+            # read the lines again at the measured one (two rounds settle it)
+            for _ in range(1 if conv.lens_is_ideal(lens) else 3):
+                lines_a, lines_b = scene_lines.read_lines_px(clip, frame, lens)
+                result = focal_from_lines(lines_a, lines_b, principal, sigma_px=1.0)
+                if result.focal_px is None:
+                    break
+                lens = lens._replace(focal=result.focal_px)
+        except (scene_lines.LinesError, camera_io.CameraError, ValueError) as err:
+            self.report({'ERROR'}, str(err))
+            return {'CANCELLED'}
+        if result.focal_px is None:
+            self.report({'ERROR'}, f"focal length not measured: {result.message}")
+            return {'CANCELLED'}
+        conv.set_tracking_camera_intrinsics(tcam, result.focal_px, principal, height)
+        was = settings.camera_mode
+        settings.camera_mode = "STATIC_KNOWN"
+        mm = tcam.focal_length
+        text = (f"{result.message}; set as the clip's focal length ({mm:.1f} mm on its "
+                f"{tcam.sensor_width:g} mm sensor, was {focal0:.0f} px)")
+        if was != "STATIC_KNOWN":
+            text += "; Camera is now Static, Known Focal"
+        self.report({'WARNING'} if result.status == "poor" else {'INFO'}, text)
+        return {'FINISHED'}
+
+
+classes = (VIDEOMOCAP_OT_add_line, VIDEOMOCAP_OT_focal_from_lines)
+
+register, unregister = bpy.utils.register_classes_factory(classes)
