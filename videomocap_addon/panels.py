@@ -329,6 +329,11 @@ def _draw_scene_lines(layout, context, clip):
     row.operator("videomocap.add_line", text="Add Line A").direction = 'A'
     row.operator("videomocap.add_line", text="Add Line B").direction = 'B'
     box.operator("videomocap.focal_from_lines", icon='CAMERA_DATA')
+    if clip.videomocap.lines_focal:
+        poor = clip.videomocap.lines_focal_poor
+        box.label(text=f"Measured: {clip.videomocap.lines_focal}", icon='ERROR' if poor else 'CHECKMARK')
+        if poor:
+            box.label(text="Poorly determined: mark longer lines")
 
 
 class VIDEOMOCAP_PT_overlay(_Panel, bpy.types.Panel):

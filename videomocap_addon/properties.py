@@ -10,7 +10,7 @@ capture format's own strings (``solvers/names.py``).
 
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
-                       FloatVectorProperty, IntProperty, PointerProperty)
+                       FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
 from ..solvers import names
 
@@ -131,6 +131,12 @@ class VIDEOMOCAP_PG_clip(bpy.types.PropertyGroup):
 
     actors: CollectionProperty(type=VIDEOMOCAP_PG_actor)
     active_actor_index: IntProperty(default=0)
+    lines_focal: StringProperty(
+        name="Lines Measurement", default="",
+        description="What Focal Length from Lines last measured from the clip's scene lines")
+    lines_focal_poor: BoolProperty(
+        name="Poorly Determined", default=False,
+        description="The last measurement from the scene lines was uncertain by more than 5 %")
 
 
 def _is_camera(_self, obj):

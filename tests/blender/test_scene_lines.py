@@ -84,6 +84,7 @@ def test_lines_measure_the_focal_length_and_set_it(clip, gen):
     assert abs(before - truth) > 0.05 * truth
     assert tcam.focal_length_pixels == pytest.approx(truth, rel=2e-3)
     assert settings.camera_mode == "STATIC_KNOWN"
+    assert clip.videomocap.lines_focal.startswith(f"{truth:.0f} px, ±")
     # the exported capture carries it, and the lines are no actor of it
     assert bpy.ops.videomocap.actor_add(name="athlete", mass_kg=70.0) == {'FINISHED'}
     for f in (1, 30):
@@ -107,6 +108,7 @@ def test_focal_from_lines_undoes(clip, gen):
     assert bpy.ops.ed.undo() == {'FINISHED'}
     assert bpy.data.movieclips[name].tracking.camera.focal_length_pixels == pytest.approx(before)
     assert bpy.context.scene.videomocap.camera_mode == "STATIC_UNKNOWN_FOCAL"
+    assert bpy.data.movieclips[name].videomocap.lines_focal == ""
 
 
 def test_too_few_or_half_lines_are_refused_and_change_nothing(clip, gen):
@@ -149,6 +151,7 @@ def test_parallel_lines_report_an_error_and_change_nothing(clip, gen):
         bpy.ops.videomocap.focal_from_lines()
     assert clip.tracking.camera.focal_length_pixels == focal
     assert bpy.context.scene.videomocap.camera_mode == "STATIC_UNKNOWN_FOCAL"
+    assert clip.videomocap.lines_focal == ""
 
 
 def test_overlay_draws_each_complete_line_where_its_markers_are(clip, gen):

@@ -8,8 +8,9 @@
   (Track > Camera), switching Static, Unknown Focal to Static, Known Focal.
 
 Both need a movie clip; both are undoable and change nothing but the lines
-object (``add_line``) or the clip's focal length and the camera mode
-(``focal_from_lines``), which on bad lines stays as it was.
+object (``add_line``) or the clip's focal length, the measurement shown in the
+panel (``clip.videomocap.lines_focal``, ``lines_focal_poor``) and the camera
+mode (``focal_from_lines``), which on bad lines stay as they were.
 """
 
 import bpy
@@ -106,6 +107,8 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
             self.report({'ERROR'}, f"focal length not measured: {result.message}")
             return {'CANCELLED'}
         conv.set_tracking_camera_intrinsics(tcam, result.focal_px, principal, height)
+        clip.videomocap.lines_focal = f"{result.focal_px:.0f} px, ±{100 * result.rel_std:.1f} % at 1 px"
+        clip.videomocap.lines_focal_poor = result.status == "poor"
         was = settings.camera_mode
         settings.camera_mode = "STATIC_KNOWN"
         mm = tcam.focal_length
