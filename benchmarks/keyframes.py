@@ -124,6 +124,7 @@ def similarity_align(A, B):
 
 
 LINE_SIGMA = None   # px of noise on the scene lines' endpoints; None: the points' noise
+WORLD_UP = True     # --lines: give the solve the world's up measured from the lines too
 
 
 def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
@@ -143,6 +144,9 @@ def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
         if measured.focal_px is None:
             raise RuntimeError(f"{motion.name}: {measured.message}")
         doc["camera"]["focal_px"] = measured.focal_px
+        if WORLD_UP:   # the walls' edges are horizontal: their plane's normal is the world's up
+            doc["camera"]["world_up"] = {"direction": [float(x) for x in measured.up_camera],
+                                         "sigma_deg": max(float(measured.up_std_deg), 0.1)}
     problem = build_problem(parse_capture(doc))
     t0 = time.perf_counter()
     sol = solve_problem(problem)
@@ -154,19 +158,23 @@ def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
     joint = float(np.mean(np.linalg.norm(X - G, axis=-1)))
     bone = np.abs(sol.lengths - gt.lengths)
     focal = abs(sol.focal[0] / gt.camera.focal_px[0] - 1.0)
+    up = np.clip((sol.R[0] @ [0.0, 0.0, 1.0]) @ (cam.R[0] @ [0.0, 0.0, 1.0]), -1.0, 1.0)
     return {"joint": joint, "bone_mean": float(bone.mean()), "bone_max": float(bone.max()),
-            "focal": float(focal), "time": dt, "warn": len(sol.diagnostics["warnings"])}
+            "focal": float(focal), "up_deg": float(np.degrees(np.arccos(up))), "time": dt,
+            "warn": len(sol.diagnostics["warnings"])}
 
 
 def table(rows):
     head = (f"{'motion':16s} {'camera':8s} {'sigma':>5s} {'K':>3s} {'joint cm':>9s} {'bone cm':>13s} "
-            f"{'focal %':>8s} {'time s':>7s} {'warn':>5s}")
+            f"{'focal %':>8s} {'up deg':>7s} {'time s':>7s} {'warn':>5s}")
     print(head)
     print("-" * len(head))
     for r in rows:
         focal = f"{100 * r['focal']:8.2f}" if r["camera"] != "known" else f"{'-':>8s}"
+        up = f"{r['up_deg']:7.2f}" if r["camera"] != "known" else f"{'-':>7s}"
         print(f"{r['motion']:16s} {r['camera']:8s} {r['sigma']:5.1f} {r['K']:3d} {100 * r['joint']:9.2f} "
-              f"{100 * r['bone_mean']:6.2f} /{100 * r['bone_max']:5.2f} {focal} {r['time']:7.3f} {r['warn']:5.1f}")
+              f"{100 * r['bone_mean']:6.2f} /{100 * r['bone_max']:5.2f} {focal} {up} {r['time']:7.3f} "
+              f"{r['warn']:5.1f}")
 
 
 def main():
@@ -185,11 +193,14 @@ def main():
                              "(Focal Length from Lines) instead of the known and unknown cameras")
     parser.add_argument("--line-sigma", type=float, default=None,
                         help="with --lines: noise (px) of the lines' endpoints (default: the points' sigma)")
+    parser.add_argument("--no-world-up", action="store_true",
+                        help="with --lines: give the solve the measured focal length only, not the world's up")
     parser.add_argument("--moments", type=Path, default=None,
                         help="measure on the CMU clips' moments in this directory (clips_*.txt, offsets_*.txt)")
     args = parser.parse_args()
-    global LINE_SIGMA
+    global LINE_SIGMA, WORLD_UP
     LINE_SIGMA = args.line_sigma
+    WORLD_UP = not args.no_world_up
     if args.moments is not None:
         motions = load_moments(args.moments)
         if motions is None:
@@ -231,7 +242,8 @@ def main():
             if sel:
                 print(f"  {kind:8s} joint {100 * np.mean([r['joint'] for r in sel]):.2f} cm, "
                       f"bone max {100 * max(r['bone_max'] for r in sel):.2f} cm"
-                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %" if kind != "known" else "")
+                      + (f", focal {100 * np.mean([r['focal'] for r in sel]):.2f} %, up "
+                         f"{np.mean([r['up_deg'] for r in sel]):.2f} deg" if kind != "known" else "")
                       + (f"; median over the {len(sel)} clips {100 * np.median([r['joint'] for r in sel]):.2f} cm"
                          if args.moments is not None else ""))
 

@@ -5,6 +5,10 @@ Camera sources, by ``scene.videomocap.camera_mode``:
 
 * ``STATIC_UNKNOWN_FOCAL``: no pose, ``focal_px`` null (the solvers assume a normal lens).
 * ``STATIC_KNOWN``: the clip's intrinsics (``clip.tracking.camera``), no pose.
+
+For both, a world up measured from the clip's horizontal scene lines
+(``clip.videomocap.has_world_up``, Focal Length from Lines) becomes the
+capture's ``camera.world_up`` (an extension, docs/formats.md).
 * ``STATIC_POSED``: the camera object at the first frame: ``"static"`` pose.
 * ``MOVING``: a camera object evaluated per frame (animated, or following the
   clip's camera solve through a Camera Solver constraint), or else the clip's
@@ -143,10 +147,13 @@ def read_camera(scene, clip, settings, frame_start, frame_end):
     log = []
     all_frames = list(range(frame_start, frame_end + 1))
     focal, principal = conv.tracking_camera_intrinsics(clip.tracking.camera, width, height)
-    if mode == "STATIC_UNKNOWN_FOCAL":
-        return {"focal_px": None, "principal_px": list(principal)}, all_frames, log
-    if mode == "STATIC_KNOWN":
-        return {"focal_px": focal, "principal_px": list(principal)}, all_frames, log
+    if mode in ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN"):
+        camera = {"focal_px": None if mode == "STATIC_UNKNOWN_FOCAL" else focal,
+                  "principal_px": list(principal)}
+        up = world_up(clip)
+        if up is not None:
+            camera["world_up"] = up
+        return camera, all_frames, log
     if mode == "STATIC_POSED":
         cam_obj = settings.camera_object or scene.camera
         if cam_obj is None or cam_obj.type != 'CAMERA':
@@ -195,6 +202,22 @@ def _read_moving(scene, clip, settings, frames, width, height, log):
     return camera, frames, log
 
 
+def world_up(clip):
+    """The capture's ``camera.world_up`` of the clip's measured world up, or None."""
+    data = clip.videomocap
+    if not data.has_world_up:
+        return None
+    return {"direction": [float(x) for x in data.world_up],
+            "sigma_deg": float(data.world_up_sigma_deg)}
+
+
+def world_up_tilt_roll_deg(clip):
+    """The measured world up as the camera's (tilt, roll) in degrees (positive tilt looks down)."""
+    from ..solvers.keyframes.vanishing import up_tilt_roll
+
+    return tuple(float(np.degrees(a)) for a in up_tilt_roll(clip.videomocap.world_up))
+
+
 # ---------------------------------------------------------------- writing
 
 IMPORTED_CAMERA_NAME = "VideoMocap Camera"
@@ -229,6 +252,11 @@ def write_camera(scene, clip, settings, camera):
         conv.set_tracking_camera_intrinsics(tcam, tcam.focal_length_pixels, principal, height)
     mode = camera_mode_of(camera)
     settings.camera_mode = mode
+    up = camera.get("world_up")
+    clip.videomocap.has_world_up = up is not None
+    if up is not None:
+        clip.videomocap.world_up = tuple(float(x) for x in up["direction"])
+        clip.videomocap.world_up_sigma_deg = float(up["sigma_deg"])
     if mode in ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN"):
         return []
     log = []

@@ -328,12 +328,17 @@ def _draw_scene_lines(layout, context, clip):
     row = box.row(align=True)
     row.operator("videomocap.add_line", text="Add Line A").direction = 'A'
     row.operator("videomocap.add_line", text="Add Line B").direction = 'B'
+    box.prop(clip.videomocap, "lines_horizontal")
     box.operator("videomocap.focal_from_lines", icon='CAMERA_DATA')
     if clip.videomocap.lines_focal:
         poor = clip.videomocap.lines_focal_poor
         box.label(text=f"Measured: {clip.videomocap.lines_focal}", icon='ERROR' if poor else 'CHECKMARK')
         if poor:
             box.label(text="Poorly determined: mark longer lines")
+        if clip.videomocap.has_world_up:
+            tilt, roll = camera_io.world_up_tilt_roll_deg(clip)
+            box.label(text=f"Tilt {tilt:.1f}°, roll {roll:.1f}° "
+                      f"(±{clip.videomocap.world_up_sigma_deg:.1f}°)")
 
 
 class VIDEOMOCAP_PT_overlay(_Panel, bpy.types.Panel):

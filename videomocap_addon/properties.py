@@ -137,6 +137,21 @@ class VIDEOMOCAP_PG_clip(bpy.types.PropertyGroup):
     lines_focal_poor: BoolProperty(
         name="Poorly Determined", default=False,
         description="The last measurement from the scene lines was uncertain by more than 5 %")
+    lines_horizontal: BoolProperty(
+        name="Horizontal Edges", default=True,
+        description="Both directions' edges are horizontal in the scene (floor edges, a wall's base "
+                    "and top, shelves): the lines then also measure the camera's tilt and roll. Off "
+                    "for vertical edges (door frames, poles)")
+    has_world_up: BoolProperty(
+        name="World Up Measured", default=False,
+        description="The camera's tilt and roll were measured from horizontal scene lines; the "
+                    "capture gives them to the solver (a static camera of unknown pose)")
+    world_up: FloatVectorProperty(
+        name="World Up", size=3, default=(0.0, -1.0, 0.0),
+        description="The world's up direction in camera axes (x right, y down, z forward), measured")
+    world_up_sigma_deg: FloatProperty(
+        name="World Up Uncertainty", default=0.0, min=0.0,
+        description="One standard deviation of the measured world up, degrees")
 
 
 def _is_camera(_self, obj):

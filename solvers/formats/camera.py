@@ -19,7 +19,8 @@ __all__ = ["Camera", "STATIC", "parse_camera", "camera_to_dict", "ROTATION_TOLER
 
 STATIC = "static"
 ROTATION_TOLERANCE = 1e-4
-_KNOWN = ("focal_px", "principal_px", "extrinsics", "focal_px_per_frame")
+_KNOWN = ("focal_px", "principal_px", "extrinsics", "focal_px_per_frame", "world_up")
+MAX_WORLD_UP_SIGMA_DEG = 45.0
 
 
 @dataclass(eq=False)
@@ -38,6 +39,11 @@ class Camera(ValueEquality):
         frame.  ``R`` is (3, 3), ``t`` is (3,) in metres.
     focal_px_per_frame : dict of int to float, or None
         Per-frame focal length of a zooming camera.
+    world_up : (ndarray (3,), float) or None
+        A static camera of unknown pose: the world's up direction measured in
+        camera axes (unit vector) and its uncertainty (degrees, one standard
+        deviation), e.g. from horizontal scene lines (an extension,
+        ``docs/formats.md``); None: not measured.
     extra : dict
         Fields of the document this version does not know, written back unchanged.
     """
@@ -46,6 +52,7 @@ class Camera(ValueEquality):
     principal_px: np.ndarray
     extrinsics: dict | None = None
     focal_px_per_frame: dict | None = None
+    world_up: tuple | None = None
     extra: dict = dc_field(default_factory=dict)
 
     def __post_init__(self):
@@ -212,7 +219,30 @@ def parse_camera(value, path="camera", *, image_size=None, frame_range=None,
     elif require_pose:
         raise DocumentError(epath, 'missing required field (the pose the solvers used: "static" or per frame)')
 
-    return Camera(focal, principal, extrinsics, per_frame, extra_fields(obj, _KNOWN))
+    world_up = None
+    if obj.get("world_up") is not None:
+        world_up = _parse_world_up(obj["world_up"], field(path, "world_up"), extrinsics)
+    return Camera(focal, principal, extrinsics, per_frame, world_up, extra_fields(obj, _KNOWN))
+
+
+def _parse_world_up(value, path, extrinsics):
+    obj = get_object(value, path, 'an object {"direction": [x, y, z], "sigma_deg": degrees}')
+    if extrinsics is not None:
+        raise DocumentError(path, "only for a static camera of unknown pose: the extrinsics already "
+                                  "give the camera's orientation; remove world_up or the extrinsics")
+    d = get_vector(require(obj, "direction", path, "the world's up direction in camera axes"), 3,
+                   field(path, "direction"))
+    n = float(np.linalg.norm(d))
+    if not n > 1e-9:
+        raise DocumentError(field(path, "direction"), "a zero vector has no direction; write the "
+                                                      "world's up in camera axes (x right, y down, z forward)")
+    sigma = get_number(require(obj, "sigma_deg", path, "its uncertainty in degrees"), field(path, "sigma_deg"),
+                       positive=True)
+    if sigma > MAX_WORLD_UP_SIGMA_DEG:
+        raise DocumentError(field(path, "sigma_deg"), f"{sigma:g} degrees says nothing about the camera's "
+                                                      f"orientation (at most {MAX_WORLD_UP_SIGMA_DEG:g}); "
+                                                      "leave world_up out instead")
+    return d / n, float(sigma)
 
 
 def camera_to_dict(camera):
@@ -227,6 +257,9 @@ def camera_to_dict(camera):
                              for k, (R, t) in camera.extrinsics.items()}
     if camera.focal_px_per_frame is not None:
         out["focal_px_per_frame"] = {str(k): float(v) for k, v in camera.focal_px_per_frame.items()}
+    if camera.world_up is not None:
+        out["world_up"] = {"direction": [float(x) for x in camera.world_up[0]],
+                           "sigma_deg": float(camera.world_up[1])}
     for k, v in to_jsonable(camera.extra).items():
         out.setdefault(k, v)
     return out

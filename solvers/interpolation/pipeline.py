@@ -133,7 +133,7 @@ def _result_camera(camera, actors):
     for c in cams:
         for f, (R, t) in (c or {}).items():
             extr.setdefault(f, (R, t))
-    return Camera(camera.focal_px, camera.principal_px, extr, camera.focal_px_per_frame, camera.extra)
+    return Camera(camera.focal_px, camera.principal_px, extr, camera.focal_px_per_frame, extra=camera.extra)
 
 
 def interpolate_actor(capture, keyframe_result, name, log, settings=None, physics=True):

@@ -96,6 +96,8 @@ class Weights:
     focal_prior: float = 1.0         # log focal length vs its first guess
     roll_prior_deg: float = 10.0     # unknown static camera: roll about its axis
     tilt_prior_deg: float = 60.0     # unknown static camera: tilt
+    tilt_prior_centre: float = 0.0   # rad: the priors' centres (level, or a measured world up)
+    roll_prior_centre: float = 0.0
 
 
 class SharedLayout:
@@ -317,7 +319,7 @@ class Energy:
         if self.cam.free_pose:
             it, ir, _ = (L.cam.start + s for s in self.cam.pose_slots)
             st, sr = np.deg2rad(w.tilt_prior_deg), np.deg2rad(w.roll_prior_deg)
-            r.append([shared[it] / st, shared[ir] / sr])
+            r.append([(shared[it] - w.tilt_prior_centre) / st, (shared[ir] - w.roll_prior_centre) / sr])
         r = np.concatenate(r)
         if not jac:
             return r, None

@@ -120,6 +120,9 @@ class KeyframeProblem:
     sole_heights : ndarray, shape (2,)
         The actor's given heel and ball sole heights (m; ``sole_heights_m``),
         NaN where not given.
+    world_up : (ndarray (3,), float) or None
+        A static camera of unknown pose: the world's up in camera axes and its
+        uncertainty (degrees) when measured (``camera.world_up``).
     """
 
     frames: np.ndarray
@@ -141,6 +144,7 @@ class KeyframeProblem:
     annotation_sigma_px: float = 2.0
     pose_prior: str = "learnt"
     sole_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    world_up: tuple | None = None
 
     @property
     def K(self):
@@ -309,4 +313,5 @@ def build_problem(capture, actor_index=0):
         annotation_sigma_px=(DEFAULT_ANNOTATION_SIGMA_PX if actor.annotation_sigma_px is None
                              else float(actor.annotation_sigma_px)),
         pose_prior=actor.pose_prior or "learnt",
-        sole_heights=np.array([(actor.sole_heights_m or {}).get(k, np.nan) for k in ("ankle", "toe")], float))
+        sole_heights=np.array([(actor.sole_heights_m or {}).get(k, np.nan) for k in ("ankle", "toe")], float),
+        world_up=cam.world_up)

@@ -329,10 +329,12 @@ def _solve(problem, weights, log, f_start=None):
             sf = solve_sign_free(problem, f_init, log_s0, s_sigma, w, IMAGE_NOISE_PX,
                                  depth_factor=factors, start=sf)
     if ground_info is not None:
-        if ground_info.mode != "plane":
+        if ground_info.mode not in ("plane", "world_up"):
             warnings.append(ground_info.message)
         w = dataclasses.replace(w, tilt_prior_deg=ground_info.prior_deg[0],
-                                roll_prior_deg=ground_info.prior_deg[1])
+                                roll_prior_deg=ground_info.prior_deg[1],
+                                tilt_prior_centre=ground_info.prior_centre[0],
+                                roll_prior_centre=ground_info.prior_centre[1])
     t0 = tick("signs", t0)
 
     # step 2: the constrained problem, in the skeleton model's coordinates

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LinesFocal", "focal_from_lines", "MIN_LINE_PX", "POOR_REL_STD"]
+__all__ = ["LinesFocal", "focal_from_lines", "up_tilt_roll", "MIN_LINE_PX", "POOR_REL_STD"]
 
 MIN_LINE_PX = 10.0      # a marked line shorter than this has no direction to speak of
 POOR_REL_STD = 0.05     # above this relative uncertainty the result is a warning, not a measurement
@@ -48,6 +48,16 @@ class LinesFocal:
         ``"ok"``, ``"poor"`` (``rel_std`` above :data:`POOR_REL_STD`) or ``"failed"``.
     message : str
         What was found, or what to change in the lines.
+    line_residuals_px : list of two lists of float
+        Each line's far endpoint's distance (px) from the line through its near
+        endpoint and its direction's vanishing point: how well the lines meet.
+    up_camera : ndarray (3,) or None
+        The unit normal of the plane of the two directions in camera axes
+        (OpenCV: x right, y down, z forward), signed to point up the image: the
+        world's up direction when both directions are horizontal (floor edges,
+        horizontal wall edges).  None when failed.
+    up_std_deg : float
+        Its uncertainty (degrees, one standard deviation) for ``sigma_px``.
     """
 
     focal_px: object
@@ -56,6 +66,8 @@ class LinesFocal:
     status: str
     message: str
     line_residuals_px: list = field(default_factory=list)
+    up_camera: object = None
+    up_std_deg: float = float("inf")
 
 
 def _check_lines(lines, name):
@@ -153,7 +165,8 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
                           "centre, so they are not perpendicular in the scene: mark two directions "
                           "at right angles (e.g. a floor's lengthwise and crosswise edges)", residuals)
     f = float(np.sqrt(f2))
-    rel = _relative_std(a, b, c, scale, f, sigma_px)
+    up = _up(v1, v2, f / scale)
+    rel, up_std = _uncertainty(a, b, c, scale, f, up, sigma_px)
     status = "ok" if rel <= POOR_REL_STD else "poor"
     n1, n2 = len(a), len(b)
     message = (f"focal length {f:.0f} px from {n1} + {n2} lines, about ±{100 * rel:.1f} % "
@@ -161,7 +174,7 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
     if status == "poor":
         message += ("; poorly determined: mark longer lines, more of them, or edges that converge "
                     "more steeply")
-    return LinesFocal(f, rel, vps, status, message, residuals)
+    return LinesFocal(f, rel, vps, status, message, residuals, up, up_std)
 
 
 def _homogeneous_px(v, c, scale):
@@ -188,23 +201,60 @@ def _residuals(lines, vp):
     return out
 
 
-def _relative_std(a, b, c, scale, f, sigma):
-    """Relative std of f when every endpoint coordinate has error ``sigma`` (central differences)."""
+def _up(v1, v2, f_scaled):
+    """Unit normal of the two directions' plane (camera axes), pointing up the image (-y)."""
+    d1 = np.array([v1[0], v1[1], v1[2] * f_scaled])
+    d2 = np.array([v2[0], v2[1], v2[2] * f_scaled])
+    n = np.cross(d1, d2)
+    n = n / np.linalg.norm(n)
+    return -n if n[1] > 0 else n
+
+
+def _estimate(a, b, c, scale):
+    """``(f, up)`` of lines ``a``, ``b``; None where the vanishing points do not give one."""
+    num, den, v1, v2 = _focal(a, b, c, scale)
+    f2 = num / den * scale ** 2
+    if not f2 > 0:
+        return None
+    f = np.sqrt(f2)
+    return f, _up(v1, v2, f / scale)
+
+
+def _uncertainty(a, b, c, scale, f, up, sigma):
+    """Relative std of f and std (degrees) of the up direction when every endpoint
+    coordinate has error ``sigma`` (central differences)."""
     h = 1e-3 * sigma
-    grads = []
+    var_f = var_up = 0.0
     for which in (0, 1):
         base = (a, b)[which]
         for idx in np.ndindex(base.shape):
-            vals = []
+            out = []
             for s in (h, -h):
                 m = base.copy()
                 m[idx] += s
-                la, lb = (m, b) if which == 0 else (a, m)
-                num, den, _, _ = _focal(la, lb, c, scale)
-                f2 = num / den * scale ** 2
-                vals.append(np.sqrt(f2) if f2 > 0 else np.nan)
-            grads.append((vals[0] - vals[1]) / (2 * h))
-    g = np.array(grads)
-    if not np.all(np.isfinite(g)):
-        return float("inf")
-    return float(np.sqrt(np.sum((g * sigma) ** 2)) / f)
+                out.append(_estimate(*((m, b) if which == 0 else (a, m)), c, scale))
+            if out[0] is None or out[1] is None:
+                return float("inf"), float("inf")
+            df = (out[0][0] - out[1][0]) / (2 * h)
+            du = (out[0][1] - out[1][1]) / (2 * h)
+            du = du - (du @ up) * up           # the part that turns the direction
+            var_f += (df * sigma) ** 2
+            var_up += float(du @ du) * sigma ** 2
+    return float(np.sqrt(var_f) / f), float(np.degrees(np.sqrt(var_up)))
+
+
+def up_tilt_roll(up_camera):
+    """Tilt and roll (rad) of the static camera model (:mod:`.camera`) whose world up,
+    seen in camera axes, is ``up_camera``: ``static_rotation(tilt, roll) @ [0, 0, 1]``.
+
+    Raises ValueError unless ``up_camera`` is a finite 3-vector of non-zero length.
+    """
+    u = np.asarray(up_camera, float)
+    n = np.linalg.norm(u) if u.shape == (3,) else 0.0
+    if not (np.all(np.isfinite(u)) and n > 1e-9):
+        raise ValueError(f"up_camera: expected a non-zero 3-vector, got {up_camera!r}")
+    u = u / n
+    # R e_z = Rz(roll) Rx(tilt) (0, -1, 0) = (sin r cos t, -cos r cos t, -sin t)
+    tilt = float(np.arcsin(np.clip(-u[2], -1.0, 1.0)))
+    roll = float(np.arctan2(u[0], -u[1]))
+    return tilt, roll

@@ -10,6 +10,9 @@ three unknowns fitted by least squares to the contact points of the first
 3D poses.  Contacts at three or more places not on one line fix the plane;
 with fewer, or all on a line, the direction they leave free is taken from a
 level camera (strong priors on tilt and roll), and the diagnostics say so.
+When the world's up was measured (``camera.world_up``, e.g. from horizontal
+scene lines) the tilt and roll priors are centred on it, as wide as its
+uncertainty, and the contacts mainly give the height.
 """
 
 from dataclasses import dataclass
@@ -36,9 +39,13 @@ class GroundFit:
     mode : str
         ``"plane"`` (contacts fix the ground plane), ``"line"`` (contacts on
         one line: the other direction is level), ``"level"`` (one contact
-        place or none: level camera).
+        place or none: level camera), ``"world_up"`` (tilt and roll from the
+        measured up, the height from the contacts), ``"world_up_no_contact"``
+        (the same, the lowest foot put on the ground).
     prior_deg : (float, float)
         Tilt and roll prior widths the later steps should keep.
+    prior_centre : (float, float)
+        Their centres (rad): zero (a level camera), or the measured up's.
     places : int
         Distinct contact places used.
     message : str
@@ -51,6 +58,7 @@ class GroundFit:
     prior_deg: tuple
     places: int
     message: str
+    prior_centre: tuple = (0.0, 0.0)
 
 
 def contact_locations(problem, Xc):
@@ -85,6 +93,7 @@ def fit_ground(problem, Xc, soles, feet=None):
     Parameters
     ----------
     problem : KeyframeProblem
+        Its ``world_up``, when measured, centres the tilt and roll priors.
     Xc : ndarray (K, 18, 3)
         Camera-frame poses.
     soles : ndarray (2,)
@@ -126,17 +135,32 @@ def fit_ground(problem, Xc, soles, feet=None):
         msg = ("no ground contact at any keyframe: level camera assumed and the lowest foot put on the "
                "ground; mark ground contacts for a better ground plane")
         mode = "level"
+    centre = (0.0, 0.0)
+    if problem.world_up is not None:
+        from .vanishing import up_tilt_roll
+        centre = up_tilt_roll(problem.world_up[0])
+        sd = float(problem.world_up[1])
+        prior = (sd, sd)
+        if mode == "level" and msg.startswith("no ground contact"):
+            mode = "world_up_no_contact"
+            msg = (f"camera tilt and roll from the measured world up (±{sd:.1f}°); no ground contact at any "
+                   "keyframe: the lowest foot put on the ground; mark ground contacts for the camera's height")
+        else:
+            mode = "world_up"
+            msg = (f"camera tilt and roll from the measured world up (±{sd:.1f}°), its height from "
+                   f"{len(uniq)} ground-contact place{'s' if len(uniq) != 1 else ''}")
     pts = np.array([p for p, _ in samples])
     sl = np.array([soles[s] for _, s in samples])
     st, sr = np.deg2rad(prior)
-    x = np.array([0.0, 0.0, float(np.mean(sl + pts[:, 1]))])
+    t0, r0 = centre
+    x = np.array([t0, r0, float(np.mean(sl + pts[:, 1]))])
     # Gauss-Newton on (tilt, roll, h): three unknowns, converges in a few steps
     for _ in range(20):
         tilt, roll, h = x
         R = static_rotation(tilt, roll)
         dRt = _rz(roll) @ _drx(tilt) @ R_LEVEL
         dRr = _drz(roll) @ _rx(tilt) @ R_LEVEL
-        r = np.concatenate([pts @ R[:, 2] + h - sl, [tilt / st, roll / sr]])
+        r = np.concatenate([pts @ R[:, 2] + h - sl, [(tilt - t0) / st, (roll - r0) / sr]])
         J = np.zeros((len(r), 3))
         J[:len(pts), 0] = pts @ dRt[:, 2]
         J[:len(pts), 1] = pts @ dRr[:, 2]
@@ -147,7 +171,8 @@ def fit_ground(problem, Xc, soles, feet=None):
         x = x + dx
         if np.abs(dx).max() < 1e-10:
             break
-    return GroundFit(float(x[0]), float(x[1]), float(x[2]), mode, prior, len(uniq), msg)
+    return GroundFit(float(x[0]), float(x[1]), float(x[2]), mode, prior, len(uniq), msg,
+                     (float(t0), float(r0)))
 
 
 def camera_to_world(Xc, tilt, roll, h):

@@ -90,8 +90,20 @@ def test_lines_measure_the_focal_length_and_set_it(clip, gen):
     for f in (1, 30):
         assert bpy.ops.videomocap.keyframe_toggle(frame=f) == {'FINISHED'}
         h.annotate_keyframe(clip, gen, f)
+    # floor edges are horizontal: their plane's normal is the world's up, measured too
+    up_true = gen.camera.R[0] @ np.array([0.0, 0.0, 1.0])
+    assert clip.videomocap.has_world_up
+    assert np.degrees(np.arccos(min(1.0, float(np.dot(clip.videomocap.world_up, up_true))))) < 0.2
+    assert clip.videomocap.world_up_sigma_deg >= 0.2
     doc, _ = capture_io.export_capture(bpy.context.scene, clip)
     assert doc["camera"]["focal_px"] == pytest.approx(truth, rel=2e-3)
+    assert doc["camera"]["world_up"]["direction"] == pytest.approx(list(up_true), abs=4e-3)
+    assert doc["camera"]["world_up"]["sigma_deg"] == pytest.approx(clip.videomocap.world_up_sigma_deg)
+    # and an import gives it back
+    clip.videomocap.has_world_up = False
+    capture_io.import_capture(bpy.context.scene, clip, doc)
+    assert clip.videomocap.has_world_up
+    assert tuple(clip.videomocap.world_up) == pytest.approx(doc["camera"]["world_up"]["direction"], abs=1e-6)
     assert [a["name"] for a in doc["actors"]] == ["athlete"]
     observed = {o["point"] for o in doc["actors"][0]["observations"]}
     assert observed and observed <= set(names.POINTS)
@@ -109,6 +121,7 @@ def test_focal_from_lines_undoes(clip, gen):
     assert bpy.data.movieclips[name].tracking.camera.focal_length_pixels == pytest.approx(before)
     assert bpy.context.scene.videomocap.camera_mode == "STATIC_UNKNOWN_FOCAL"
     assert bpy.data.movieclips[name].videomocap.lines_focal == ""
+    assert not bpy.data.movieclips[name].videomocap.has_world_up
 
 
 def test_too_few_or_half_lines_are_refused_and_change_nothing(clip, gen):
@@ -165,3 +178,12 @@ def test_overlay_draws_each_complete_line_where_its_markers_are(clip, gen):
     for (_, _, p, q), seg in zip(geometry, [edges[0][0], edges[0][1], edges[1][0]]):
         assert p == pytest.approx((1000 * seg[0][0], 500 * seg[0][1]), abs=1e-3)
         assert q == pytest.approx((1000 * seg[1][0], 500 * seg[1][1]), abs=1e-3)
+
+
+def test_edges_that_are_not_horizontal_give_no_world_up(clip, gen):
+    _mark_lines(clip, gen)
+    clip.videomocap.lines_horizontal = False
+    assert bpy.ops.videomocap.focal_from_lines() == {'FINISHED'}
+    assert not clip.videomocap.has_world_up
+    camera = capture_io.camera_io.read_camera(bpy.context.scene, clip, bpy.context.scene.videomocap, 1, 5)[0]
+    assert "world_up" not in camera and camera["focal_px"] > 0

@@ -31,6 +31,7 @@ run.sh mounts the repository at /project and starts its virtual display on
 """
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -67,6 +68,7 @@ def prepare():
         "height_m": scene.motion.height_m, "mass_kg": scene.motion.mass_kg,
         "focal_px": float(scene.camera.focal_px[0]),
         "lines": _tile_edges(scene),
+        "up_camera": (scene.camera.R[0] @ [0.0, 0.0, 1.0]).tolist(),
     }
     coco = {"images": [], "annotations": [], "categories": [{
         "id": 1, "name": "person", "keypoints": [
@@ -500,6 +502,10 @@ def _steps(bpy, checks):
     checks.check("Focal Length from Lines sets the clip's focal length",
                  abs(got / truth["focal_px"] - 1) < 2e-3 and scene.videomocap.camera_mode == "STATIC_KNOWN",
                  f"{got:.2f} px against {truth['focal_px']:.2f}, camera {scene.videomocap.camera_mode}")
+    up = clip.videomocap.world_up
+    angle = math.degrees(math.acos(min(1.0, sum(a * b for a, b in zip(up, truth["up_camera"])))))
+    checks.check("the floor lines measure the camera's tilt and roll",
+                 clip.videomocap.has_world_up and angle < 0.2, f"world up {angle:.3f} degrees off")
     yield 0.3
     _snap(bpy, "annotate_lines_focal.png", checks)
     scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
@@ -529,6 +535,8 @@ def _steps(bpy, checks):
     with open(capture) as fh:
         doc = json.load(fh)
     a = doc["actors"][0]
+    checks.check("the capture carries the measured world up", "world_up" in doc["camera"],
+                 str(doc["camera"].get("world_up")))
     checks.check("capture exported", a["keyframes"] == truth["keyframes"] and
                  len(a["observations"]) > 80 and a["contacts"] and
                  a["bone_directions"][str(KEYFRAME)] == hints,

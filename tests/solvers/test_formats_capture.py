@@ -153,6 +153,36 @@ def test_bad_sole_heights_name_the_field(value, path, fragment):
     assert e.path == path and fragment in str(e)
 
 
+def test_world_up_is_optional_and_round_trips():
+    d = example_capture_doc()
+    d["camera"]["extrinsics"] = None
+    assert parse_capture(d).camera.world_up is None
+    assert "world_up" not in capture_to_dict(parse_capture(d))["camera"]
+    d["camera"]["world_up"] = {"direction": [0.0, -2.0, -0.2], "sigma_deg": 0.3}
+    up, sigma = parse_capture(d).camera.world_up
+    assert np.linalg.norm(up) == pytest.approx(1.0) and up[1] < 0 and sigma == 0.3
+    out = capture_to_dict(parse_capture(d))["camera"]["world_up"]
+    assert out["sigma_deg"] == 0.3 and out["direction"] == pytest.approx(list(up))
+
+
+@pytest.mark.parametrize("value,pose,path,fragment", [
+    ({"direction": [0, -1, 0], "sigma_deg": 0.3}, True, "camera.world_up", "unknown pose"),
+    ({"direction": [0, 0, 0], "sigma_deg": 0.3}, False, "camera.world_up.direction", "zero vector"),
+    ({"direction": [0, -1], "sigma_deg": 0.3}, False, "camera.world_up.direction", "3"),
+    ({"direction": [0, -1, 0]}, False, "camera.world_up.sigma_deg", "missing required field"),
+    ({"direction": [0, -1, 0], "sigma_deg": 60.0}, False, "camera.world_up.sigma_deg", "at most 45"),
+    ({"direction": [0, -1, 0], "sigma_deg": 0.0}, False, "camera.world_up.sigma_deg", "positive"),
+    ([0, -1, 0], False, "camera.world_up", "object"),
+])
+def test_bad_world_up_names_the_field(value, pose, path, fragment):
+    d = example_capture_doc()
+    if not pose:
+        d["camera"]["extrinsics"] = None
+    d["camera"]["world_up"] = value
+    e = error_of(d)
+    assert e.path == path and fragment in str(e), (e.path, str(e))
+
+
 def test_unknown_fields_are_kept_for_forward_compatibility():
     d = example_capture_doc()
     d["made_by"] = "videomocap 1.2"

@@ -278,6 +278,30 @@ def test_unknown_static_camera_finds_a_level_ground(scene):
     assert _similarity_error(G, X) < 0.12
 
 
+def test_a_measured_world_up_sets_the_unknown_cameras_tilt_and_roll(scene):
+    """camera.world_up (e.g. from horizontal scene lines) centres the tilt and roll priors:
+    the solve follows a measurement 3 degrees off the truth, held to 0.1 degree, rather than
+    the contacts."""
+    m, cam, kf = scene
+    doc, truth = capture_of(m, cam, kf, extrinsics="none", known_focal=True, noise_px=1.0, seed=2)
+    up_true = cam.R[0] @ [0.0, 0.0, 1.0]
+    a = np.deg2rad(3.0)
+    tip = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    given = tip @ up_true
+    doc["camera"]["world_up"] = {"direction": given.tolist(), "sigma_deg": 0.1}
+    sol = solve_problem(build_problem(parse_capture(doc)))
+    up = sol.R[0] @ [0.0, 0.0, 1.0]
+    assert np.degrees(np.arccos(np.clip(up @ given, -1, 1))) < 0.3
+    assert sol.diagnostics["ground"]["mode"] == "world_up"
+    assert "tilt and roll from the measured world up (±0.1°)" in sol.diagnostics["ground"]["message"]
+    assert not any("level camera" in w for w in sol.diagnostics["warnings"])
+    # without it the contacts decide, near the truth
+    del doc["camera"]["world_up"]
+    sol = solve_problem(build_problem(parse_capture(doc)))
+    up = sol.R[0] @ [0.0, 0.0, 1.0]
+    assert np.degrees(np.arccos(np.clip(up @ given, -1, 1))) > 1.5
+
+
 def _similarity_error(A, B):
     ma, mb = A.mean(0), B.mean(0)
     U, S, Vt = np.linalg.svd((A - ma).T @ (B - mb))

@@ -7,7 +7,8 @@ Lines of a floor grid are projected through cameras built here (the project's
 import numpy as np
 import pytest
 
-from solvers.keyframes.vanishing import MIN_LINE_PX, POOR_REL_STD, focal_from_lines
+from solvers.keyframes.camera import static_rotation
+from solvers.keyframes.vanishing import MIN_LINE_PX, POOR_REL_STD, focal_from_lines, up_tilt_roll
 from solvers.scenes.cameras import CameraTrack
 from solvers.scenes.projection import project
 
@@ -52,6 +53,8 @@ def test_exact_lines_give_the_focal_length(focal, aim, yaw, distance, status):
     assert (r.rel_std > POOR_REL_STD) == (status == "poor")
     assert r.focal_px == pytest.approx(focal, rel=1e-9)
     assert max(r.line_residuals_px[0] + r.line_residuals_px[1]) < 1e-6
+    # floor lines are horizontal: their plane's normal is the world's up
+    assert r.up_camera == pytest.approx(cam.R[0] @ [0.0, 0.0, 1.0], abs=1e-9)
     # each vanishing point is the world direction's image
     for vp, d in zip(r.vanishing_points, ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0])):
         ray = cam.R[0] @ np.array(d)
@@ -64,16 +67,24 @@ def test_more_lines_and_the_stated_uncertainty_match_the_noise():
     cam = _camera(1280.0, 0.5, 30.0)
     a, b = _floor_lines(cam, xs=(-1.0, -0.33, 0.33, 1.0), ys=(4.0, 4.67, 5.33, 6.0))
     rng = np.random.default_rng(3)
-    est, stds = [], []
+    est, stds, up_dirs, up_stds = [], [], [], []
     for _ in range(300):
         r = focal_from_lines(a + rng.normal(0, 2.0, a.shape), b + rng.normal(0, 2.0, b.shape),
                              cam.principal_px, sigma_px=2.0)
         assert r.focal_px is not None
         est.append(r.focal_px)
         stds.append(r.rel_std)
+        up_dirs.append(r.up_camera)
+        up_stds.append(r.up_std_deg)
     rel = np.array(est) / 1280.0 - 1.0
     assert abs(np.mean(rel)) < 0.01
     assert 0.7 < np.std(rel) / np.median(stds) < 1.4
+    ups = np.array(up_dirs)
+    true_up = cam.R[0] @ [0.0, 0.0, 1.0]
+    angles = np.degrees(np.arccos(np.clip(ups @ true_up, -1.0, 1.0)))
+    # the angle of a 2D isotropic error is Rayleigh: its rms is sqrt(2) sigma per axis;
+    # up_std_deg is the total (both axes), so rms(angle) ~ up_std_deg
+    assert 0.7 < np.sqrt(np.mean(angles ** 2)) / np.median(up_stds) < 1.4
     # the outer two lines alone: a larger uncertainty
     a2, b2 = _floor_lines(cam)
     assert focal_from_lines(a2, b2, cam.principal_px, sigma_px=2.0).rel_std > 1.05 * np.median(stds)
@@ -127,3 +138,12 @@ def test_bad_principal_point_and_sigma_are_refused():
         focal_from_lines(a, b, (640.0,))
     with pytest.raises(ValueError, match="sigma_px"):
         focal_from_lines(a, b, cam.principal_px, sigma_px=0.0)
+
+
+def test_up_tilt_roll_inverts_the_static_camera_model():
+    rng = np.random.default_rng(5)
+    for tilt, roll in rng.uniform([-0.6, -0.3], [0.8, 0.3], (20, 2)):
+        up = static_rotation(tilt, roll) @ [0.0, 0.0, 1.0]
+        assert up_tilt_roll(3.0 * up) == pytest.approx((tilt, roll), abs=1e-12)
+    with pytest.raises(ValueError, match="up_camera"):
+        up_tilt_roll([0.0, 0.0, 0.0])

@@ -5,24 +5,31 @@
   moved onto an edge of the scene.
 * ``videomocap.focal_from_lines`` measures the focal length from the lines
   (``solvers.keyframes.vanishing``) and writes it into the clip's camera
-  (Track > Camera), switching Static, Unknown Focal to Static, Known Focal.
+  (Track > Camera), switching Static, Unknown Focal to Static, Known Focal;
+  with **Horizontal Edges** (``clip.videomocap.lines_horizontal``) it also keeps
+  the world's up they give (``has_world_up``, ``world_up``, ``world_up_sigma_deg``),
+  which the capture's ``camera.world_up`` then carries.
 
 Both need a movie clip; both are undoable and change nothing but the lines
 object (``add_line``) or the clip's focal length, the measurement shown in the
-panel (``clip.videomocap.lines_focal``, ``lines_focal_poor``) and the camera
-mode (``focal_from_lines``), which on bad lines stay as they were.
+panel (``clip.videomocap.lines_focal``, ``lines_focal_poor``), the world up and
+the camera mode (``focal_from_lines``), which on bad lines stay as they were.
 """
+
+import math
 
 import bpy
 from bpy.props import EnumProperty, IntProperty
 
-from ...solvers.keyframes.vanishing import focal_from_lines
+from ...solvers.keyframes.vanishing import focal_from_lines, up_tilt_roll
 from .. import annotation as ann
 from .. import camera_io, capture_io, scene_lines
 from .. import conversions as conv
 from .annotation_ops import _ClipOperator, frame_or_current
 
 STATIC_MODES = ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN")
+# the up's stated uncertainty, at least: the lines' edges are only so level in a real room
+WORLD_UP_MIN_SIGMA_DEG = 0.2
 
 
 class VIDEOMOCAP_OT_add_line(_ClipOperator, bpy.types.Operator):
@@ -107,8 +114,13 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
             self.report({'ERROR'}, f"focal length not measured: {result.message}")
             return {'CANCELLED'}
         conv.set_tracking_camera_intrinsics(tcam, result.focal_px, principal, height)
-        clip.videomocap.lines_focal = f"{result.focal_px:.0f} px, ±{100 * result.rel_std:.1f} % at 1 px"
-        clip.videomocap.lines_focal_poor = result.status == "poor"
+        data = clip.videomocap
+        data.lines_focal = f"{result.focal_px:.0f} px, ±{100 * result.rel_std:.1f} % at 1 px"
+        data.lines_focal_poor = result.status == "poor"
+        data.has_world_up = bool(data.lines_horizontal)
+        if data.has_world_up:
+            data.world_up = tuple(float(x) for x in result.up_camera)
+            data.world_up_sigma_deg = max(float(result.up_std_deg), WORLD_UP_MIN_SIGMA_DEG)
         was = settings.camera_mode
         settings.camera_mode = "STATIC_KNOWN"
         mm = tcam.focal_length
@@ -116,6 +128,10 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
                 f"{tcam.sensor_width:g} mm sensor, was {focal0:.0f} px)")
         if was != "STATIC_KNOWN":
             text += "; Camera is now Static, Known Focal"
+        if data.has_world_up:
+            tilt, roll = (math.degrees(a) for a in up_tilt_roll(result.up_camera))
+            text += (f"; camera tilt {tilt:.1f}°, roll {roll:.1f}° (±{data.world_up_sigma_deg:.1f}°), "
+                     "given to the solver")
         self.report({'WARNING'} if result.status == "poor" else {'INFO'}, text)
         return {'FINISHED'}
 
