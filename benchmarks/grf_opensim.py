@@ -4,7 +4,7 @@ Run from the repository root (the data live outside it, in ``../shared/evaldata`
 or ``$VIDEOMOCAP_EVALDATA``)::
 
     .venv/bin/python benchmarks/grf_opensim.py [--trial walk|run|all] [--quick]
-        [--fps 60] [--camera known|unknown] [--seed 0] [--out DIR]
+        [--fps 60] [--camera known|unknown|lines] [--seed 0] [--out DIR]
         [--key-poses hard|refit|soft] [--force-rate W] [--set NAME=VALUE]
 
 For each trial (Gait2354 walking, Rajagopal running; ``solvers.scenes.opensim``):
@@ -92,6 +92,9 @@ def contact_keyframes(motion, fraction=KEYFRAME_FRACTION):
     return sorted(int(k) for k in keys)
 
 
+LINE_NOISE_PX = 1.0   # --camera lines: endpoint noise of the marked scene edges
+
+
 def build_capture(motion, camera_mode, seed, given_soles=False):
     cam = static_camera(motion, width=1280, height=720, azimuth_deg=75.0, height_m=1.2)
     keys = contact_keyframes(motion)
@@ -99,6 +102,17 @@ def build_capture(motion, camera_mode, seed, given_soles=False):
     capture, truth = make_capture(motion, cam, keyframes=keys, noise_px=NOISE_PX, track_noise_px=NOISE_PX,
                                   extrinsics="static" if known else "none", known_focal=known, seed=seed,
                                   known_soles=given_soles)
+    if camera_mode == "lines":
+        # the focal length and the world's up from two horizontal edges on each of two
+        # walls behind the walker, as Focal Length from Lines measures them
+        from solvers.keyframes.vanishing import focal_from_lines
+        from solvers.scenes import wall_edges
+        rng = np.random.default_rng(2000 + seed)
+        a, b = (x + rng.normal(0.0, LINE_NOISE_PX, x.shape) for x in wall_edges(motion, cam, 2))
+        m = focal_from_lines(a, b, cam.principal_px, sigma_px=LINE_NOISE_PX)
+        capture["camera"]["focal_px"] = m.focal_px
+        capture["camera"]["world_up"] = {"direction": [float(x) for x in m.up_camera],
+                                         "sigma_deg": max(float(m.up_std_deg), 0.2)}
     return capture, truth
 
 
@@ -334,8 +348,10 @@ def main(argv=None):
     p.add_argument("--trial", choices=("walk", "run", "all"), default="all")
     p.add_argument("--quick", action="store_true", help="short windows (walk 0.4-1.6 s, run 0.83-1.55 s)")
     p.add_argument("--fps", type=float, default=60.0, help="frame rate of the synthetic video (default 60)")
-    p.add_argument("--camera", choices=("known", "unknown"), default="known",
-                   help="static camera with known pose and focal length, or neither (paper §4.1)")
+    p.add_argument("--camera", choices=("known", "unknown", "lines"), default="known",
+                   help="static camera with known pose and focal length, or neither (paper §4.1), "
+                        "or neither with the focal length and the world's up measured from wall "
+                        "edges (two on each of two walls, 1 px; Focal Length from Lines)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write each capture and result here")
     p.add_argument("--given-soles", action="store_true",
