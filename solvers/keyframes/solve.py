@@ -40,6 +40,7 @@ MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those 
 # many times their precision (and MISS_MIN_PX), rms, is reported.
 MISS_FACTOR = 3.0
 MISS_MIN_PX = 5.0
+GROUND_ROUNDS = 1          # unknown static camera: depth search and sweep again on the fitted ground (docs/design/keyframes.md, "Session 16")
 FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
@@ -216,7 +217,7 @@ def _initial_poses(problem, w, rays, Z, L17, soles0, f0, cam, previous=None):
         choice = choose_signs(rays, obs, Z, L17, hints, None, sweeps=1, previous=signs,
                               parallel_m=pm, noise=noise)
         gf = fit_ground(problem, choice.points, soles0)
-        for _ in range(2 if problem.ground else 0):
+        for _ in range(GROUND_ROUNDS if problem.ground else 0):
             Rs = static_rotation(gf.tilt, gf.roll)
             C = np.array([0.0, 0.0, gf.h])
             R = np.broadcast_to(Rs, (K, 3, 3))
