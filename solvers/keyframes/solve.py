@@ -475,7 +475,8 @@ def _focal_warning(problem, X, R, t, rel, held_px=None):
            "solve does not search it" if kind == "determined" else
            f"the annotations leave it {kind} (about ±{100 * rel:.0f} %): {why}")
     return (f"focal length not measured: held at its first guess, {held_px:.0f} px (a {mm:.0f} mm lens in "
-            f"full-frame terms); {how}; {fix} (the lens's focal length, or Static, Known Focal in the add-on)")
+            f"full-frame terms); {how}; {fix} (the lens's focal length, or Static, Known Focal in the add-on, "
+            "or measure it there with Focal Length from Lines)")
 
 
 def _annotation_misses(problem, reproj):
