@@ -13,6 +13,8 @@
 - ``empty_scene`` (function): the add-on registered and the file reset with
   ``bpy.ops.wm.read_homefile(use_empty=True)`` (which keeps registered classes); returns
   the scene.
+- ``gen`` (session): the generated jump clip of ``tests/helpers/annotation_scene.py``
+  (rendered once per session), for the annotation, keypoint-import and scene-line tests.
 """
 
 import atexit
@@ -76,6 +78,16 @@ def addon():
         yield videomocap
     finally:
         videomocap.unregister()
+
+
+@pytest.fixture(scope="session")
+def gen(tmp_path_factory):
+    """The generated jump seen by a static camera (``annotation_scene.generated_scene``)."""
+    spec = importlib.util.spec_from_file_location(
+        "_vm_test_load", ROOT / "tests" / "helpers" / "load.py")
+    load = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(load)
+    return load.helper("annotation_scene").generated_scene(tmp_path_factory.mktemp("generated") / "jump")
 
 
 @pytest.fixture

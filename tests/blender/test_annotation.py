@@ -30,11 +30,6 @@ ROOT = Path(__file__).resolve().parents[2]
 MY_OPERATOR_MODULES = ("annotation_ops", "placement_ops", "keypoint_ops", "lens_ops")
 
 
-@pytest.fixture(scope="session")
-def gen(tmp_path_factory):
-    return h.generated_scene(tmp_path_factory.mktemp("generated") / "jump")
-
-
 @pytest.fixture
 def clip(empty_scene, gen):
     return h.load_clip(gen)

@@ -35,11 +35,6 @@ _BODY25_FROM = {"Neck": "thorax", "MidHip": "pelvis", "RShoulder": "shoulder.R",
                 "LBigToe": "toe.L", "RBigToe": "toe.R"}
 
 
-@pytest.fixture(scope="session")
-def gen(tmp_path_factory):
-    return h.generated_scene(tmp_path_factory.mktemp("generated") / "jump")
-
-
 @pytest.fixture
 def clip(empty_scene, gen):
     clip = h.load_clip(gen)

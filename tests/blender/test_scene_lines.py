@@ -21,11 +21,6 @@ _spec.loader.exec_module(_load)
 h = _load.helper("annotation_scene")
 
 
-@pytest.fixture(scope="session")
-def gen(tmp_path_factory):
-    return h.generated_scene(tmp_path_factory.mktemp("generated") / "jump")
-
-
 @pytest.fixture
 def clip(empty_scene, gen):
     return h.load_clip(gen)
