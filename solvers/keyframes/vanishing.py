@@ -14,7 +14,8 @@ direction; for two perpendicular directions with vanishing points ``v1`` and
 vanishing point is the least-squares meeting point of its lines (the smallest
 singular vector of their normalised homogeneous equations, which also
 represents a point at infinity); the uncertainty of ``f`` comes from moving
-every endpoint by ``sigma_px``.
+every endpoint by ``sigma_px``.  When both directions are horizontal, the normal
+of their plane is the world's up as the camera sees it: its tilt and roll.
 
 Used by the add-on's **Focal Length from Lines** (Camera panel), which writes
 the result into the clip's camera as a known focal length.
@@ -100,7 +101,8 @@ def _vanishing_point(lines, scale):
 
 
 def _focal(lines_1, lines_2, principal, scale):
-    """``(f^2, v1, v2)``; f^2 in pixels squared, v homogeneous in scaled coordinates."""
+    """``(num, den, v1, v2)``: ``f^2 = num / den * scale^2`` (pixels squared; ``den`` 0 for a
+    vanishing point at infinity), ``v`` homogeneous in centred, scaled coordinates."""
     c = np.asarray(principal, float)
     v1 = _vanishing_point(lines_1 - c, scale)
     v2 = _vanishing_point(lines_2 - c, scale)
@@ -147,7 +149,7 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
     if not (np.isfinite(sigma_px) and sigma_px > 0):
         raise ValueError(f"sigma_px: expected a positive endpoint error in pixels, got {sigma_px!r}")
     scale = float(max(np.abs(np.concatenate([a, b]).reshape(-1, 2) - c).max(), 1.0))
-    num, den, v1, v2 = _focal(a, b, c, scale)
+    _, _, v1, v2 = _focal(a, b, c, scale)
     vps = np.stack([_homogeneous_px(v1, c, scale), _homogeneous_px(v2, c, scale)])
     residuals = [_residuals(a, vps[0]), _residuals(b, vps[1])]
     for i, (v, lines) in enumerate(((v1, a), (v2, b)), start=1):
@@ -158,14 +160,13 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
                               f"the lines of direction {i} are parallel in the image: that direction "
                               "runs across the view and gives no focal length; mark edges that "
                               "recede from the camera (converge in the image)", residuals)
-    f2 = num / den * scale ** 2
-    if not f2 > 0:
+    estimate = _estimate(a, b, c, scale)
+    if estimate is None:
         return LinesFocal(None, np.inf, vps, "failed",
                           "the two directions' vanishing points lie on the same side of the image "
                           "centre, so they are not perpendicular in the scene: mark two directions "
                           "at right angles (e.g. a floor's lengthwise and crosswise edges)", residuals)
-    f = float(np.sqrt(f2))
-    up = _up(v1, v2, f / scale)
+    f, up = estimate
     rel, up_std = _uncertainty(a, b, c, scale, f, up, sigma_px)
     status = "ok" if rel <= POOR_REL_STD else "poor"
     n1, n2 = len(a), len(b)
@@ -216,7 +217,7 @@ def _estimate(a, b, c, scale):
     f2 = num / den * scale ** 2
     if not f2 > 0:
         return None
-    f = np.sqrt(f2)
+    f = float(np.sqrt(f2))
     return f, _up(v1, v2, f / scale)
 
 

@@ -182,3 +182,22 @@ def test_edges_that_are_not_horizontal_give_no_world_up(clip, gen):
     assert not clip.videomocap.has_world_up
     camera = capture_io.camera_io.read_camera(bpy.context.scene, clip, bpy.context.scene.videomocap, 1, 5)[0]
     assert "world_up" not in camera and camera["focal_px"] > 0
+
+
+def test_a_distorted_lens_is_undistorted_at_the_measured_focal_length(clip, gen):
+    """Lines on footage with barrel distortion: read through the clip's lens, re-read at the
+    measured focal length until it settles on the truth."""
+    from videomocap.videomocap_addon import conversions as conv
+    tcam = clip.tracking.camera
+    tcam.distortion_model = 'POLYNOMIAL'
+    tcam.k1 = -0.15
+    truth = float(gen.camera.focal_px[0])
+    lens = conv.lens_from_tracking_camera(tcam, h.WIDTH, h.HEIGHT)._replace(focal=truth)
+    bpy.context.scene.frame_set(1)
+    for direction, co in zip("AB", _floor_edges(gen)):
+        for i, seg in enumerate(co, start=1):
+            uv = np.stack([seg[:, 0] * h.WIDTH, (1.0 - seg[:, 1]) * h.HEIGHT], axis=-1)
+            assert bpy.ops.videomocap.add_line(direction=direction) == {'FINISHED'}
+            _place(clip, f"{direction}{i}", conv.capture_uv_to_markers(uv, h.WIDTH, h.HEIGHT, lens))
+    assert bpy.ops.videomocap.focal_from_lines() == {'FINISHED'}
+    assert tcam.focal_length_pixels == pytest.approx(truth, rel=3e-3)

@@ -30,6 +30,7 @@ from .annotation_ops import _ClipOperator, frame_or_current
 STATIC_MODES = ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN")
 # the up's stated uncertainty, at least: the lines' edges are only so level in a real room
 WORLD_UP_MIN_SIGMA_DEG = 0.2
+DISTORTED_ROUNDS = 30        # readings of the lines through a distorted lens, at most
 
 
 class VIDEOMOCAP_OT_add_line(_ClipOperator, bpy.types.Operator):
@@ -100,13 +101,16 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
             lens = conv.lens_from_tracking_camera(tcam, width, height)
             result = None
             # undistortion depends on the focal length: with a distorted lens
-            # read the lines again at the measured one (two rounds settle it)
-            for _ in range(1 if conv.lens_is_ideal(lens) else 3):
+            # read the lines again at the measured one until it settles
+            for _ in range(1 if conv.lens_is_ideal(lens) else DISTORTED_ROUNDS):
                 lines_a, lines_b = scene_lines.read_lines_px(clip, frame, lens)
                 result = focal_from_lines(lines_a, lines_b, principal, sigma_px=1.0)
                 if result.focal_px is None:
                     break
+                settled = abs(result.focal_px / lens.focal - 1.0) < 1e-5
                 lens = lens._replace(focal=result.focal_px)
+                if settled:
+                    break
         except (scene_lines.LinesError, camera_io.CameraError, ValueError) as err:
             self.report({'ERROR'}, str(err))
             return {'CANCELLED'}
