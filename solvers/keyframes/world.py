@@ -124,31 +124,33 @@ def fit_ground(problem, Xc, soles, feet=None):
         mode, prior = "level", (LEVEL_PRIOR_DEG, LEVEL_PRIOR_DEG)
         msg = ("fewer than two distinct ground-contact places: level camera assumed (no tilt, no roll); "
                "mark more ground contacts or give the camera pose for a tilted camera")
+    measured = problem.world_up is not None
+    centre = (0.0, 0.0)
+    if measured:
+        from .vanishing import up_tilt_roll
+        centre = up_tilt_roll(problem.world_up[0])
+        sd = float(problem.world_up[1])
+        prior = (sd, sd)
+        mode = "world_up"
+        msg = (f"camera tilt and roll from the measured world up (±{sd:.1f}°), its height from "
+               f"{len(uniq)} ground-contact place{'s' if len(uniq) != 1 else ''}")
     if not samples:
         # no contact: lowest foot point of all keyframes at its sole height
         from .. import names
         idx = [names.POINT_INDEX[p] for p in ("ankle.L", "ankle.R", "toe.L", "toe.R")]
         sole = np.array([0, 0, 1, 1])
-        up = -Xc[:, idx, 1]                      # level camera: up is -y
+        # height along the world's up: the measured one, else a level camera's (-y)
+        up = Xc[:, idx] @ problem.world_up[0] if measured else -Xc[:, idx, 1]
         k, j = np.unravel_index(np.argmin(up - soles[sole][None, :]), up.shape)
         samples = [(Xc[k, idx[j]], sole[j])]
-        msg = ("no ground contact at any keyframe: level camera assumed and the lowest foot put on the "
-               "ground; mark ground contacts for a better ground plane")
-        mode = "level"
-    centre = (0.0, 0.0)
-    if problem.world_up is not None:
-        from .vanishing import up_tilt_roll
-        centre = up_tilt_roll(problem.world_up[0])
-        sd = float(problem.world_up[1])
-        prior = (sd, sd)
-        if mode == "level" and msg.startswith("no ground contact"):
+        if measured:
             mode = "world_up_no_contact"
             msg = (f"camera tilt and roll from the measured world up (±{sd:.1f}°); no ground contact at any "
                    "keyframe: the lowest foot put on the ground; mark ground contacts for the camera's height")
         else:
-            mode = "world_up"
-            msg = (f"camera tilt and roll from the measured world up (±{sd:.1f}°), its height from "
-                   f"{len(uniq)} ground-contact place{'s' if len(uniq) != 1 else ''}")
+            mode = "level"
+            msg = ("no ground contact at any keyframe: level camera assumed and the lowest foot put on the "
+                   "ground; mark ground contacts for a better ground plane")
     pts = np.array([p for p, _ in samples])
     sl = np.array([soles[s] for _, s in samples])
     st, sr = np.deg2rad(prior)

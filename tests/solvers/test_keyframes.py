@@ -295,6 +295,16 @@ def test_a_measured_world_up_sets_the_unknown_cameras_tilt_and_roll(scene):
     assert sol.diagnostics["ground"]["mode"] == "world_up"
     assert "tilt and roll from the measured world up (±0.1°)" in sol.diagnostics["ground"]["message"]
     assert not any("level camera" in w for w in sol.diagnostics["warnings"])
+    # no contact at all: the measured up still sets the tilt, the lowest foot the height
+    nc = copy.deepcopy(doc)
+    nc["camera"]["world_up"] = {"direction": up_true.tolist(), "sigma_deg": 0.1}
+    for actor in nc["actors"]:
+        actor["contacts"] = []
+    sol = solve_problem(build_problem(parse_capture(nc)))
+    up = sol.R[0] @ [0.0, 0.0, 1.0]
+    assert np.degrees(np.arccos(np.clip(up @ up_true, -1, 1))) < 0.3
+    assert sol.diagnostics["ground"]["mode"] == "world_up_no_contact"
+    assert any("mark ground contacts for the camera's height" in w for w in sol.diagnostics["warnings"])
     # without it the contacts decide, near the truth
     del doc["camera"]["world_up"]
     sol = solve_problem(build_problem(parse_capture(doc)))
