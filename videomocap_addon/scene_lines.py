@@ -73,8 +73,15 @@ def line_counts(clip, frame):
     return len(lines["A"]), len(lines["B"])
 
 
+def line_names(clip, frame):
+    """The names (``A1``, ...) of the complete lines at ``frame``, in :func:`read_lines_px`'s order."""
+    lines = read_line_markers(clip, frame, strict=False)
+    return tuple([f"{d}{n}" for n in sorted(lines[d])] for d in DIRECTIONS)
+
+
 def read_lines_px(clip, frame, lens=None):
-    """The lines as two arrays (n, 2, 2) of undistorted capture pixels (A, B)."""
+    """The lines as two arrays (n, 2, 2) of undistorted capture pixels (A, B), each
+    direction's in the order of its numbers."""
     width, height = int(clip.size[0]), int(clip.size[1])
     lines = read_line_markers(clip, frame)
     out = []

@@ -25,10 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LinesFocal", "focal_from_lines", "up_tilt_roll", "MIN_LINE_PX", "POOR_REL_STD"]
+__all__ = ["LinesFocal", "focal_from_lines", "up_tilt_roll", "MIN_LINE_PX", "MISFIT_PX", "POOR_REL_STD"]
 
 MIN_LINE_PX = 10.0      # a marked line shorter than this has no direction to speak of
 POOR_REL_STD = 0.05     # above this relative uncertainty the result is a warning, not a measurement
+MISFIT_PX = 3.0         # a line this far from where the others of its direction meet is named...
+MISFIT_SIGMAS = 4.0     # ... when that is this many of its standard deviations
 
 
 @dataclass
@@ -59,6 +61,14 @@ class LinesFocal:
         horizontal wall edges).  None when failed.
     up_std_deg : float
         Its uncertainty (degrees, one standard deviation) for ``sigma_px``.
+    misfits : list of (int, int or None, float)
+        ``(direction, line, px)`` (0-based): in a direction of four or more
+        lines, the one without which the others meet best, when its far endpoint
+        lies off the line from its start to where they meet by more than
+        :data:`MISFIT_SIGMAS` standard deviations (for ``sigma_px``) and
+        :data:`MISFIT_PX`: a line along another direction, or a misplaced end;
+        ``line`` None for three lines that do not meet at one point (which one is
+        wrong cannot be told).  They make the status ``"poor"``.
     """
 
     focal_px: object
@@ -69,6 +79,7 @@ class LinesFocal:
     line_residuals_px: list = field(default_factory=list)
     up_camera: object = None
     up_std_deg: float = float("inf")
+    misfits: list = field(default_factory=list)
 
 
 def _check_lines(lines, name):
@@ -112,7 +123,7 @@ def _focal(lines_1, lines_2, principal, scale):
     return num, den, v1, v2
 
 
-def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
+def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0, line_names=None):
     """Focal length (pixels) from lines along two perpendicular directions of the scene.
 
     Parameters
@@ -126,6 +137,9 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
         Principal point (pixels).
     sigma_px : float
         Endpoint error (pixels) the uncertainty is given for.
+    line_names : (list of str, list of str), optional
+        What the messages call each line (e.g. the add-on's ``A1``, ``B2``);
+        default "line k of direction d".
 
     Returns
     -------
@@ -143,6 +157,9 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
     """
     a = _check_lines(lines_1, "lines_1")
     b = _check_lines(lines_2, "lines_2")
+    if line_names is not None and [len(x) for x in line_names] != [len(a), len(b)]:
+        raise ValueError(f"line_names: expected {len(a)} and {len(b)} names, got "
+                         f"{[len(x) for x in line_names]}")
     c = np.asarray(principal_px, float)
     if c.shape != (2,) or not np.all(np.isfinite(c)):
         raise ValueError(f"principal_px: expected two finite pixel coordinates, got {principal_px!r}")
@@ -168,14 +185,76 @@ def focal_from_lines(lines_1, lines_2, principal_px, sigma_px=1.0):
                           "at right angles (e.g. a floor's lengthwise and crosswise edges)", residuals)
     f, up = estimate
     rel, up_std = _uncertainty(a, b, c, scale, f, up, sigma_px)
-    status = "ok" if rel <= POOR_REL_STD else "poor"
+    misfits = [(d, i, px) for d, lines in enumerate((a, b)) for i, px in _misfits(lines, c, scale, sigma_px)]
+    status = "ok" if rel <= POOR_REL_STD and not misfits else "poor"
     n1, n2 = len(a), len(b)
     message = (f"focal length {f:.0f} px from {n1} + {n2} lines, about ±{100 * rel:.1f} % "
                f"for {sigma_px:g} px of error in the endpoints")
-    if status == "poor":
+    if rel > POOR_REL_STD:
         message += ("; poorly determined: mark longer lines, more of them, or edges that converge "
                     "more steeply")
-    return LinesFocal(f, rel, vps, status, message, residuals, up, up_std)
+    def name(d, i):
+        if line_names is not None:
+            return line_names[d][i]
+        return f"line {i + 1} of direction {d + 1}"
+
+    for d, i, px in misfits:
+        if i is None:
+            both = ", ".join(name(d, k) for k in range(len((a, b)[d])))
+            message += (f"; {both} do not meet at one point ({px:.1f} px off): one runs along another "
+                        "direction or is misplaced; a fourth line of that direction would tell which")
+        else:
+            message += (f"; {name(d, i)} is {px:.1f} px off where the others of its direction meet: "
+                        "check that it runs along that direction")
+    return LinesFocal(f, rel, vps, status, message, residuals, up, up_std, misfits)
+
+
+def _loo_miss(lines, i, c, scale):
+    """Distance (px) of line ``i``'s far end from the line through its start and the others'
+    vanishing point."""
+    others = np.delete(lines, i, axis=0)
+    vp = _homogeneous_px(_vanishing_point(others - c, scale), c, scale)
+    return _residuals(lines[i:i + 1], vp)[0]
+
+
+def _misfits(lines, c, scale, sigma):
+    """``[(line or None, px)]``: with four or more lines, the one whose removal leaves the
+    others meeting best, when it misses their vanishing point by more than MISFIT_SIGMAS
+    standard deviations and MISFIT_PX; with three, which one cannot be told (any two
+    meet), so None for the one missing most.
+
+    A miss's standard deviation is that of endpoint noise ``sigma`` carried through the
+    others' vanishing point (central differences): a far vanishing point of short lines
+    moves a lot.
+    """
+    n = len(lines)
+    if n < 3:
+        return []
+    if n >= 4:
+        def spread(i):
+            others = np.delete(lines, i, axis=0)
+            vp = _homogeneous_px(_vanishing_point(others - c, scale), c, scale)
+            return float(np.sqrt(np.mean(np.square(_residuals(others, vp)))))
+        suspects = [int(np.argmin([spread(i) for i in range(n)]))]
+    else:
+        suspects = range(n)
+    h = 1e-3 * sigma
+    best = None
+    for i in suspects:
+        miss = _loo_miss(lines, i, c, scale)
+        var = 0.0
+        for idx in np.ndindex(lines.shape):
+            m1, m2 = lines.copy(), lines.copy()
+            m1[idx] += h
+            m2[idx] -= h
+            var += ((_loo_miss(m1, i, c, scale) - _loo_miss(m2, i, c, scale)) / (2 * h) * sigma) ** 2
+        z = miss / max(np.sqrt(var), 1e-9)
+        if best is None or z > best[0]:
+            best = (z, i, miss)
+    z, i, miss = best
+    if z <= MISFIT_SIGMAS or miss <= MISFIT_PX:
+        return []
+    return [(i if n >= 4 else None, float(miss))]
 
 
 def _homogeneous_px(v, c, scale):

@@ -26,9 +26,9 @@ def clip(empty_scene, gen):
     return h.load_clip(gen)
 
 
-def _floor_edges(gen):
-    """Two floor edges along each world axis (A along y, B along x) around the actor, as
-    normalised marker coordinates (n, 2, 2), each inside the frame."""
+def _floor_edges(gen, offsets=(-0.6, 0.6)):
+    """Floor edges along each world axis (A along y, B along x) around the actor, one per
+    offset (m), as normalised marker coordinates (n, 2, 2), each inside the frame."""
     cam = gen.camera
     # a square of floor a little beyond the actor, seen from the camera
     eye = -cam.R[0].T @ cam.t[0]
@@ -36,9 +36,9 @@ def _floor_edges(gen):
     away = (centre - eye[:2]) / np.linalg.norm(centre - eye[:2])
     centre = centre + 1.0 * away
     a = [[[centre[0] + dx, centre[1] - 0.7, 0.0], [centre[0] + dx, centre[1] + 0.7, 0.0]]
-         for dx in (-0.6, 0.6)]
+         for dx in offsets]
     b = [[[centre[0] - 0.7, centre[1] + dy, 0.0], [centre[0] + 0.7, centre[1] + dy, 0.0]]
-         for dy in (-0.6, 0.6)]
+         for dy in offsets]
     out = []
     for lines in (a, b):
         Xc = np.array(lines) @ cam.R[0].T + cam.t[0]
@@ -201,3 +201,23 @@ def test_a_distorted_lens_is_undistorted_at_the_measured_focal_length(clip, gen)
             _place(clip, f"{direction}{i}", conv.capture_uv_to_markers(uv, h.WIDTH, h.HEIGHT, lens))
     assert bpy.ops.videomocap.focal_from_lines() == {'FINISHED'}
     assert tcam.focal_length_pixels == pytest.approx(truth, rel=3e-3)
+
+
+def test_a_line_marked_along_the_wrong_direction_is_named_and_sets_nothing(clip, gen):
+    edges_a, edges_b = _floor_edges(gen, offsets=(-0.6, -0.2, 0.2, 0.6))
+    bpy.context.scene.frame_set(1)
+    for i, seg in enumerate(edges_a, start=1):
+        bpy.ops.videomocap.add_line(direction="A")
+        _place(clip, f"A{i}", edges_b[1] if i == 3 else seg)      # A3 drawn along B
+    for i, seg in enumerate(edges_b[::3], start=1):
+        bpy.ops.videomocap.add_line(direction="B")
+        _place(clip, f"B{i}", seg)
+    focal = clip.tracking.camera.focal_length_pixels
+    with pytest.raises(RuntimeError, match="focal length not set: .*A3 is [0-9.]+ px off where the others"):
+        bpy.ops.videomocap.focal_from_lines()
+    assert clip.tracking.camera.focal_length_pixels == focal
+    assert not clip.videomocap.has_world_up and clip.videomocap.lines_focal == ""
+    # put right, it measures
+    _place(clip, "A3", edges_a[2])
+    assert bpy.ops.videomocap.focal_from_lines() == {'FINISHED'}
+    assert clip.tracking.camera.focal_length_pixels == pytest.approx(float(gen.camera.focal_px[0]), rel=2e-3)

@@ -147,3 +147,29 @@ def test_up_tilt_roll_inverts_the_static_camera_model():
         assert up_tilt_roll(3.0 * up) == pytest.approx((tilt, roll), abs=1e-12)
     with pytest.raises(ValueError, match="up_camera"):
         up_tilt_roll([0.0, 0.0, 0.0])
+
+
+def test_a_line_along_another_direction_is_named():
+    """A line of direction A drawn along B by mistake: named among four, suspected among three."""
+    cam = _camera(1280.0, 0.5, 30.0)
+    a, b = _floor_lines(cam, xs=(-1.0, -0.33, 0.33, 1.0), ys=(4.0, 5.0, 6.0))
+    r = focal_from_lines(a, b, cam.principal_px)
+    assert r.status == "ok" and r.misfits == []
+    wrong = a.copy()
+    wrong[2] = b[1]
+    r = focal_from_lines(wrong, b, cam.principal_px)
+    assert r.status == "poor"
+    assert [(d, i) for d, i, _ in r.misfits] == [(0, 2)]
+    assert "line 3 of direction 1 is" in r.message and "check that it runs along that direction" in r.message
+    names = (["A1", "A2", "A3", "A4"], ["B1", "B2", "B3"])
+    assert "A3 is" in focal_from_lines(wrong, b, cam.principal_px, line_names=names).message
+    r = focal_from_lines(wrong[1:], b, cam.principal_px, line_names=(names[0][1:], names[1]))
+    assert r.status == "poor" and [(d, i) for d, i, _ in r.misfits] == [(0, None)]
+    assert "A2, A3, A4 do not meet at one point" in r.message
+    with pytest.raises(ValueError, match="line_names"):
+        focal_from_lines(a, b, cam.principal_px, line_names=(["A1"], ["B1"]))
+    # noise alone (1 px on 1 px stated) names nothing
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        r = focal_from_lines(a + rng.normal(0, 1.0, a.shape), b + rng.normal(0, 1.0, b.shape), cam.principal_px)
+        assert r.misfits == []

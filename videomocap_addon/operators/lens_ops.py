@@ -10,6 +10,10 @@
   the world's up they give (``has_world_up``, ``world_up``, ``world_up_sigma_deg``),
   which the capture's ``camera.world_up`` then carries.
 
+With a line that misses where the others of its direction meet, nothing is set
+(an error naming it); a result uncertain by more than ±5 % at 1 px is set with a
+warning.
+
 Both need a movie clip; both are undoable and change nothing but the lines
 object (``add_line``) or the clip's focal length, the measurement shown in the
 panel (``clip.videomocap.lines_focal``, ``lines_focal_poor``), the world up and
@@ -104,7 +108,8 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
             # read the lines again at the measured one until it settles
             for _ in range(1 if conv.lens_is_ideal(lens) else DISTORTED_ROUNDS):
                 lines_a, lines_b = scene_lines.read_lines_px(clip, frame, lens)
-                result = focal_from_lines(lines_a, lines_b, principal, sigma_px=1.0)
+                result = focal_from_lines(lines_a, lines_b, principal, sigma_px=1.0,
+                                          line_names=scene_lines.line_names(clip, frame))
                 if result.focal_px is None:
                     break
                 settled = abs(result.focal_px / lens.focal - 1.0) < 1e-5
@@ -116,6 +121,11 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
             return {'CANCELLED'}
         if result.focal_px is None:
             self.report({'ERROR'}, f"focal length not measured: {result.message}")
+            return {'CANCELLED'}
+        # a line that does not meet its direction's others: the number would
+        # only mislead the solve
+        if result.misfits:
+            self.report({'ERROR'}, f"focal length not set: {result.message}")
             return {'CANCELLED'}
         conv.set_tracking_camera_intrinsics(tcam, result.focal_px, principal, height)
         data = clip.videomocap
