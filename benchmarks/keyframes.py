@@ -123,11 +123,10 @@ def similarity_align(A, B):
     return s * (B - mb) @ R.T + ma
 
 
-LINE_SIGMA = None   # px of noise on the scene lines' endpoints; None: the points' noise
-WORLD_UP = True     # --lines: give the solve the world's up measured from the lines too
-
-
-def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
+def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, line_sigma=None, world_up=True):
+    """One solve's figures.  ``camera_kind`` "lines2" / "lines4": unknown pose, the focal
+    length (and with ``world_up`` the world's up) measured from 2 / 4 wall edges a wall
+    with ``line_sigma`` px of endpoint noise (None: ``noise``)."""
     cam = scenes.static_camera(motion, WIDTH, HEIGHT, azimuth_deg=azimuth)
     known = camera_kind == "known"
     lines = camera_kind.startswith("lines")
@@ -137,14 +136,14 @@ def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False):
     if lines:
         from solvers.keyframes.vanishing import focal_from_lines
         rng = np.random.default_rng(1000 + seed)
-        ls = noise if LINE_SIGMA is None else LINE_SIGMA
+        ls = noise if line_sigma is None else line_sigma
         la, lb = (x + rng.normal(0.0, ls, x.shape)
                   for x in scenes.wall_edges(motion, cam, int(camera_kind[5:])))
         measured = focal_from_lines(la, lb, cam.principal_px, sigma_px=max(ls, 1.0))
         if measured.focal_px is None:
             raise RuntimeError(f"{motion.name}: {measured.message}")
         doc["camera"]["focal_px"] = measured.focal_px
-        if WORLD_UP:   # the walls' edges are horizontal: their plane's normal is the world's up
+        if world_up:   # the walls' edges are horizontal: their plane's normal is the world's up
             doc["camera"]["world_up"] = {"direction": [float(x) for x in measured.up_camera],
                                          "sigma_deg": max(float(measured.up_std_deg), 0.1)}
     problem = build_problem(parse_capture(doc))
@@ -198,9 +197,6 @@ def main():
     parser.add_argument("--moments", type=Path, default=None,
                         help="measure on the CMU clips' moments in this directory (clips_*.txt, offsets_*.txt)")
     args = parser.parse_args()
-    global LINE_SIGMA, WORLD_UP
-    LINE_SIGMA = args.line_sigma
-    WORLD_UP = not args.no_world_up
     if args.moments is not None:
         motions = load_moments(args.moments)
         if motions is None:
@@ -227,7 +223,8 @@ def main():
             for sigma in sigmas:
                 for K in Ks:
                     seeds = range(args.seeds) if sigma > 0 else range(1)
-                    rs = [run_one(m, az, kind, sigma, K, s, args.given_soles) for s in seeds]
+                    rs = [run_one(m, az, kind, sigma, K, s, args.given_soles, args.line_sigma,
+                                  not args.no_world_up) for s in seeds]
                     row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
                     row["time"] = float(np.median([r["time"] for r in rs]))
                     row.update(motion=name, camera=kind, sigma=sigma, K=K)

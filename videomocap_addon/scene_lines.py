@@ -16,6 +16,7 @@ import re
 import numpy as np
 
 from . import conversions as conv
+from .capture_io import tracking_object
 
 LINES_OBJECT = "VideoMocap Lines"
 DIRECTIONS = ("A", "B")
@@ -28,7 +29,7 @@ class LinesError(ValueError):
 
 def lines_object(clip):
     """The clip's lines tracking object, or None."""
-    return next((o for o in clip.tracking.objects if o.name == LINES_OBJECT), None)
+    return tracking_object(clip, LINES_OBJECT)
 
 
 def _marker_co(track, frame):

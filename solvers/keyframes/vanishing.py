@@ -238,17 +238,11 @@ def _misfits(lines, c, scale, sigma):
         suspects = [int(np.argmin([spread(i) for i in range(n)]))]
     else:
         suspects = range(n)
-    h = 1e-3 * sigma
     best = None
     for i in suspects:
         miss = _loo_miss(lines, i, c, scale)
-        var = 0.0
-        for idx in np.ndindex(lines.shape):
-            m1, m2 = lines.copy(), lines.copy()
-            m1[idx] += h
-            m2[idx] -= h
-            var += ((_loo_miss(m1, i, c, scale) - _loo_miss(m2, i, c, scale)) / (2 * h) * sigma) ** 2
-        z = miss / max(np.sqrt(var), 1e-9)
+        D = _derivatives(lambda m: _loo_miss(m, i, c, scale), lines, 1e-3 * sigma)
+        z = miss / max(sigma * np.sqrt(np.sum(D ** 2)), 1e-9)
         if best is None or z > best[0]:
             best = (z, i, miss)
     z, i, miss = best
@@ -300,27 +294,36 @@ def _estimate(a, b, c, scale):
     return f, _up(v1, v2, f / scale)
 
 
+def _derivatives(fun, x, h):
+    """Central differences (x.size, ...) of ``fun`` in every coordinate of ``x``; None
+    where ``fun`` returns None."""
+    out = []
+    for idx in np.ndindex(x.shape):
+        xp, xm = x.copy(), x.copy()
+        xp[idx] += h
+        xm[idx] -= h
+        fp, fm = fun(xp), fun(xm)
+        if fp is None or fm is None:
+            return None
+        out.append((np.asarray(fp, float) - np.asarray(fm, float)) / (2 * h))
+    return np.array(out)
+
+
 def _uncertainty(a, b, c, scale, f, up, sigma):
     """Relative std of f and std (degrees) of the up direction when every endpoint
-    coordinate has error ``sigma`` (central differences)."""
-    h = 1e-3 * sigma
-    var_f = var_up = 0.0
-    for which in (0, 1):
-        base = (a, b)[which]
-        for idx in np.ndindex(base.shape):
-            out = []
-            for s in (h, -h):
-                m = base.copy()
-                m[idx] += s
-                out.append(_estimate(*((m, b) if which == 0 else (a, m)), c, scale))
-            if out[0] is None or out[1] is None:
-                return float("inf"), float("inf")
-            df = (out[0][0] - out[1][0]) / (2 * h)
-            du = (out[0][1] - out[1][1]) / (2 * h)
-            du = du - (du @ up) * up           # the part that turns the direction
-            var_f += (df * sigma) ** 2
-            var_up += float(du @ du) * sigma ** 2
-    return float(np.sqrt(var_f) / f), float(np.degrees(np.sqrt(var_up)))
+    coordinate has error ``sigma``."""
+    n = len(a)
+
+    def estimate(x):
+        e = _estimate(x[:n], x[n:], c, scale)
+        return None if e is None else np.r_[e[0], e[1]]
+
+    D = _derivatives(estimate, np.concatenate([a, b]), 1e-3 * sigma)
+    if D is None:
+        return float("inf"), float("inf")
+    du = D[:, 1:] - np.outer(D[:, 1:] @ up, up)      # the part that turns the direction
+    return (float(sigma * np.sqrt(np.sum(D[:, 0] ** 2)) / f),
+            float(np.degrees(sigma * np.sqrt(np.sum(du ** 2)))))
 
 
 def up_tilt_roll(up_camera):

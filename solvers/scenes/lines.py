@@ -54,20 +54,18 @@ def wall_edges(motion, camera, n_lines=2, angle_deg=30.0, back_m=2.0, top_m=1.8,
     v = np.array([-u[1], u[0]])
     centre = motion.points[:, 0, :2].mean(axis=0)
     size = np.array([camera.width, camera.height])
+    # shorter edges first, then a raised lowest one
+    tries = [(low, half) for low in np.arange(0.0, 0.9, 0.1) for half in 0.5 * length_m * 0.85 ** np.arange(8)]
     out = []
     for d1, d2 in ((u, v), (v, u)):
         base = centre + (back_m if d2 @ fwd > 0 else -back_m) * d2
-        for low in np.arange(0.0, 0.9, 0.1):
-            for half in 0.5 * length_m * 0.85 ** np.arange(8):
-                heights = np.linspace(low, top_m, int(n_lines))
-                P = np.array([[np.r_[base - half * d1, z], np.r_[base + half * d1, z]] for z in heights])
-                uv = project_camera_points((P @ R.T + t)[None], f, camera.principal_px)[0]
-                if np.all((uv > 0) & (uv < size)):
-                    out.append(uv)
-                    break
-            else:
-                continue
-            break
+        for low, half in tries:
+            heights = np.linspace(low, top_m, int(n_lines))
+            P = np.array([[np.r_[base - half * d1, z], np.r_[base + half * d1, z]] for z in heights])
+            uv = project_camera_points((P @ R.T + t)[None], f, camera.principal_px)[0]
+            if np.all((uv > 0) & (uv < size)):
+                out.append(uv)
+                break
         else:
             raise ValueError("wall_edges: no wall edges behind the actor fit in the image; "
                              "give a smaller back_m or top_m")
