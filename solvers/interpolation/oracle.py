@@ -201,7 +201,7 @@ class Oracle:
                 else:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
                 rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
-                compl.append((t, _P[point]))
+                compl.append((t, _P[point], i))
             elif point.startswith("toe") and (t, heel) in active and free_place and i not in pinned:
                 pinned.add(i)
                 rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
@@ -224,15 +224,19 @@ class Oracle:
         R = np.array(rows, np.int64).reshape(-1, 7)
         self.cr_kind, self.cr_t, self.cr_j, self.cr_c, self.cr_i, self.cr_i2, self.cr_fixed = R.T
         self.n_contact = len(R)
-        self.sole_of_row = np.array([self.prob.sole_height(names.POINTS[j]) for j in self.cr_j])
+        # the floor under each row's point: where its phase rests at a soft end (held key
+        # poses may put it off the sole height: problem._rest_heights), else the sole height
+        rest = [self._rest_height(i) for i in range(len(seg.ground))]
+        self.sole_of_row = np.array([rest[i] if i >= 0 and k == _ABOVE else self.prob.sole_height(names.POINTS[j])
+                                     for k, j, i in zip(self.cr_kind, self.cr_j, self.cr_i)])
         self.above_rows = np.flatnonzero(self.cr_kind == _ABOVE)
         # soft ends' (frame, point) and the x indices of the point's friction-cone
         # coefficients there (a ball's with its toe tip's): its vertical force is m g x their sum
-        self.compl_t = np.array([t for t, _ in compl], np.int64)
-        self.compl_j = np.array([j for _, j in compl], np.int64)
-        self.compl_h = np.array([self.prob.sole_height(names.POINTS[j]) for j in self.compl_j])
+        self.compl_t = np.array([t for t, _, _ in compl], np.int64)
+        self.compl_j = np.array([j for _, j, _ in compl], np.int64)
+        self.compl_h = np.array([rest[i] for _, _, i in compl], float)
         cols = []
-        for t, j in compl:
+        for t, j, _ in compl:
             point = names.POINTS[j]
             apply = [framemodel.APPLY_POINTS.index(point)]
             apply += [framemodel.APPLY_POINTS.index(tip) for tip, toe in framemodel.TIP_OF.items() if toe == point]
@@ -257,6 +261,14 @@ class Oracle:
         self.key_vals = np.array(kv, float)
         self.key_spec = kq
         self.ng = 6 * n + self.n_contact + self.n_key
+
+    def _rest_height(self, i):
+        """Height (m) segment ground phase ``i``'s point rests at: its held place's, else
+        the sole height."""
+        ph = self.seg.ground[i]
+        if self.lay.ground_target[i] is None and ph.target is not None:
+            return float(ph.target[2])
+        return self.prob.sole_height(ph.point)
 
     def _soft_end_frames(self):
         """(t, point) of the first and last frames of ground phases, ``Settings.soft_ends_s()``

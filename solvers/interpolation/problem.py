@@ -427,8 +427,9 @@ class ProblemError(SolveError):
 class GroundPhase:
     """A foot point resting on the ground over frames ``start..end`` (inclusive).
 
-    ``target`` is the point's world position while in contact (z = its sole
-    height), or None when no keyframe fixes it (the segment estimates it).
+    ``target`` is the point's world position while in contact (z = the height it
+    rests at: held key poses inside the phase, else ``ActorProblem.sole_height``), or
+    None when no keyframe fixes it (the segment estimates it).
     """
 
     point: str
@@ -536,7 +537,8 @@ class ActorProblem:
     params : ndarray (160,)
         Inertial parameters (``solvers.dynamics.body_parameters``).
     sole : dict
-        ``{"ankle": m, "toe": m}`` heel and ball sole heights.
+        ``{"ankle": m, "toe": m}`` heel and ball sole heights, as stated (the keyframe
+        result's); :meth:`sole_height` gives where each point rests.
     key_frames : ndarray of int (K,)
     key_q : ndarray (K, 37)
     cam_R, cam_t, cam_f, cam_c : per-frame camera (F, ...)
@@ -579,6 +581,9 @@ class ActorProblem:
     # ending at that keyframe is drawn to by the force-rate term as by a neighbouring frame
     # (refit's held pass: the first pass's consensus; Segment.end_forces)
     key_forces: dict = field(default_factory=dict)
+    # foot point -> the height (m) it rests at in ground contact (_rest_heights); a point
+    # not in it rests at its stated sole height
+    rest_heights: dict = field(default_factory=dict)
 
     @property
     def dt(self):
@@ -596,8 +601,10 @@ class ActorProblem:
         return int(frame) - int(self.frames[0])
 
     def sole_height(self, point):
-        """Sole height below a foot contact point (m)."""
-        return self.sole["ankle" if point.startswith("ankle") else "toe"]
+        """Height (m) of a foot contact point above the floor when it rests on it: where
+        held key poses put it (``rest_heights``), else its stated sole height."""
+        h = self.rest_heights.get(point)
+        return float(h) if h is not None else self.sole["ankle" if point.startswith("ankle") else "toe"]
 
     def split_keys(self):
         """Indices into ``key_frames`` where segments meet.
@@ -811,6 +818,51 @@ def _keys_in(key_frames, s, e):
     return [i for i, k in enumerate(key_frames) if s <= k <= e]
 
 
+def _rest_heights(by_point, sole, settings):
+    """Per foot point, the height (m) it rests at in ground contact: where held key poses
+    inside its phases put it.
+
+    A point in contact stays put, so a held ("hard") key pose within a phase fixes its
+    height there; holding it at the stated sole height instead would make it jump
+    between the keyframe and its neighbours (table 1's recordings stand 0.5-3 cm above
+    the soles their loaders estimate; docs/design/interpolation.md, "Where held key
+    poses put a resting foot").  A point whose phases hold no key pose inside takes the
+    mean offset from the stated sole of the points of its kind (heel, ball) that do, else
+    of all that do (a stated sole too low is mostly a floor too low), so a foot's heel and
+    ball stay consistent; with none, the stated sole height.  Key
+    poses on a phase's first or last frame do not count: a foot landing or lifting there
+    is not at rest (the DeepMimic walk's right ball is 2.1 cm up in the first frame of its
+    phase).  Refitted and soft key poses move with the motion: for them every point rests
+    at the stated sole height.
+
+    Parameters
+    ----------
+    by_point : dict of str to list of float
+        Heights (m) of each foot point at the held key poses inside its phases.
+    sole : dict
+        Stated ``{"ankle": m, "toe": m}``.
+    settings : Settings
+
+    Returns
+    -------
+    dict of str to float
+        Every foot point's rest height.
+    """
+    kind = {p: "ankle" if p.startswith("ankle") else "toe" for p in names.FOOT_CONTACT_POINTS}
+    if settings.key_poses != "hard":
+        return {p: float(sole[k]) for p, k in kind.items()}
+    own = {p: float(np.mean(z)) for p, z in by_point.items() if z}
+    out = {}
+    for p, k in kind.items():
+        if p in own:
+            out[p] = own[p]
+            continue
+        offsets = ([own[q] - sole[kind[q]] for q in own if kind[q] == k]
+                   or [own[q] - sole[kind[q]] for q in own])
+        out[p] = float(sole[k] + (np.mean(offsets) if offsets else 0.0))
+    return out
+
+
 def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warnings):
     first, last = int(frames[0]), int(frames[-1])
     P_key = forward_kinematics(key_q, lengths)      # (K, 18, 3)
@@ -827,6 +879,12 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
     shift_tol = settings.max_contact_shift_m
     if settings.key_poses in ("refit", "soft"):
         shift_tol += settings.key_depth_sigma_m
+    inside = {}     # foot point -> its heights at held key poses inside its phases
+    for (point,), ranges in by_kind["ground"].items():
+        for s, e in _merge_runs(ranges):
+            inside.setdefault(point, []).extend(
+                float(P_key[k, _P[point], 2]) for k in _keys_in(key_frames, s + 1, e - 1))
+    rest = _rest_heights(inside, sole, settings)
     for (point,), ranges in by_kind["ground"].items():
         h = sole["ankle" if point.startswith("ankle") else "toe"]
         for s, e in _merge_runs(ranges):
@@ -851,7 +909,9 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                         f"ground contact {point} frames {s}..{e}: the key poses at frames "
                         f"{', '.join(str(key_frames[k]) for k in ks)} put it {spread * 100:.1f} cm apart, "
                         "but a foot in contact stays still; shorten the contact or re-solve the keyframes")
-                target = np.array([xy[0], xy[1], h])
+                inner = [i for i, k in enumerate(ks) if s < key_frames[k] < e]
+                z = float(pts[inner, 2].mean()) if inner and settings.key_poses == "hard" else rest[point]
+                target = np.array([xy[0], xy[1], z])
             ground.append(GroundPhase(point, s, e, target))
     for (point,), ranges in by_kind["fixed"].items():
         for s, e in _merge_runs(ranges):
@@ -879,7 +939,7 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                                     f"by {float(d.max() - d.min()) * 100:.1f} cm on the distance; "
                                     "their mean is used")
             distance.append(DistancePhase(pair, s, e, length))
-    return ground, fixed, distance
+    return ground, fixed, distance, rest
 
 
 def touching_frames(frames, ground, fixed):
@@ -958,12 +1018,12 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     cam_R, cam_t, cam_f, cam_c = _camera_arrays(frames, keyframe_result.camera, capture.camera, actor_name)
     uv, w = _observations(actor, frames, settings)
     warnings = []
-    ground, fixed, distance = _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warnings)
+    ground, fixed, distance, rest = _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warnings)
     flights = _flights(frames, ground, fixed, fps, settings)
     settings = settings.for_flights(flights)
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
-                        distance, flights, settings, warnings)
+                        distance, flights, settings, warnings, rest_heights=rest)
 
 
 def clip_phases(phases, a, b):
@@ -997,10 +1057,10 @@ def with_key_poses(prob, capture_actor, key_q):
     if key_q.shape != prob.key_q.shape or not np.all(np.isfinite(key_q)):
         raise ValueError(f"key_q: expected finite poses of shape {prob.key_q.shape}, got {key_q.shape}")
     warnings = list(prob.warnings)
-    ground, fixed, distance = _contacts(capture_actor, prob.frames, prob.key_frames, key_q, prob.lengths,
-                                        prob.sole, prob.settings, warnings)
+    ground, fixed, distance, rest = _contacts(capture_actor, prob.frames, prob.key_frames, key_q, prob.lengths,
+                                              prob.sole, prob.settings, warnings)
     return replace(prob, key_q=key_q, ground=ground, fixed=fixed, distance=distance, warnings=warnings,
-                   soft_segments=False)
+                   soft_segments=False, rest_heights=rest)
 
 
 def out_of_plane_dofs():
