@@ -41,7 +41,7 @@ MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those 
 MISS_FACTOR = 3.0
 MISS_MIN_PX = 5.0
 GROUND_ROUNDS = 1          # unknown static camera: depth search and sweep again on the fitted ground (docs/design/keyframes.md, "Session 16")
-FIT_ITERATIONS = 50        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed")
+FIT_ITERATIONS = 40        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed", "Session 17")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
 FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
 
