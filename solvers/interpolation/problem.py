@@ -818,7 +818,7 @@ def _keys_in(key_frames, s, e):
     return [i for i, k in enumerate(key_frames) if s <= k <= e]
 
 
-def _rest_heights(by_point, sole, settings):
+def _rest_heights(by_point, sole):
     """Per foot point, the height (m) it rests at in ground contact: where held key poses
     inside its phases put it.
 
@@ -832,8 +832,8 @@ def _rest_heights(by_point, sole, settings):
     ball stay consistent; with none, the stated sole height.  Key
     poses on a phase's first or last frame do not count: a foot landing or lifting there
     is not at rest (the DeepMimic walk's right ball is 2.1 cm up in the first frame of its
-    phase).  Refitted and soft key poses move with the motion: for them every point rests
-    at the stated sole height.
+    phase).  Refitted and soft key poses move with the motion, so they hold nothing here
+    (:func:`_contacts` passes none): every point then rests at the stated sole height.
 
     Parameters
     ----------
@@ -841,7 +841,6 @@ def _rest_heights(by_point, sole, settings):
         Heights (m) of each foot point at the held key poses inside its phases.
     sole : dict
         Stated ``{"ankle": m, "toe": m}``.
-    settings : Settings
 
     Returns
     -------
@@ -849,8 +848,6 @@ def _rest_heights(by_point, sole, settings):
         Every foot point's rest height.
     """
     kind = {p: "ankle" if p.startswith("ankle") else "toe" for p in names.FOOT_CONTACT_POINTS}
-    if settings.key_poses != "hard":
-        return {p: float(sole[k]) for p, k in kind.items()}
     own = {p: float(np.mean(z)) for p, z in by_point.items() if z}
     out = {}
     for p, k in kind.items():
@@ -879,12 +876,15 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
     shift_tol = settings.max_contact_shift_m
     if settings.key_poses in ("refit", "soft"):
         shift_tol += settings.key_depth_sigma_m
-    inside = {}     # foot point -> its heights at held key poses inside its phases
-    for (point,), ranges in by_kind["ground"].items():
-        for s, e in _merge_runs(ranges):
-            inside.setdefault(point, []).extend(
-                float(P_key[k, _P[point], 2]) for k in _keys_in(key_frames, s + 1, e - 1))
-    rest = _rest_heights(inside, sole, settings)
+    # the heights of held key poses inside each ground phase (its ends excluded), per phase
+    # and per point: where the points rest (_rest_heights)
+    inside = {}
+    if settings.key_poses == "hard":
+        for (point,), ranges in by_kind["ground"].items():
+            for s, e in _merge_runs(ranges):
+                inside[point, s, e] = P_key[_keys_in(key_frames, s + 1, e - 1), _P[point], 2]
+    rest = _rest_heights({p: [z for (q, _, _), zs in inside.items() if q == p for z in zs]
+                          for p in names.FOOT_CONTACT_POINTS}, sole)
     for (point,), ranges in by_kind["ground"].items():
         h = sole["ankle" if point.startswith("ankle") else "toe"]
         for s, e in _merge_runs(ranges):
@@ -909,9 +909,8 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                         f"ground contact {point} frames {s}..{e}: the key poses at frames "
                         f"{', '.join(str(key_frames[k]) for k in ks)} put it {spread * 100:.1f} cm apart, "
                         "but a foot in contact stays still; shorten the contact or re-solve the keyframes")
-                inner = [i for i, k in enumerate(ks) if s < key_frames[k] < e]
-                z = float(pts[inner, 2].mean()) if inner and settings.key_poses == "hard" else rest[point]
-                target = np.array([xy[0], xy[1], z])
+                held = inside.get((point, s, e), ())
+                target = np.array([xy[0], xy[1], float(np.mean(held)) if len(held) else rest[point]])
             ground.append(GroundPhase(point, s, e, target))
     for (point,), ranges in by_kind["fixed"].items():
         for s, e in _merge_runs(ranges):

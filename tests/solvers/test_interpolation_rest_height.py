@@ -1,8 +1,8 @@
 """Where a foot point rests in a ground contact: held key poses inside the phase say
-(``problem._rest_height``), else the stated sole height.
+(``problem._rest_heights``), else the stated sole height.
 
 The scene's stated soles are put 1.5 cm below where its feet really stand, as the
-loaders of table 1's recordings put them 0.5-1.8 cm low."""
+loaders of table 1's recordings put them 0.5-3 cm low."""
 
 import numpy as np
 import pytest
@@ -55,16 +55,14 @@ def test_held_key_poses_inside_a_phase_set_its_height(walk):
 
 
 def test_rest_heights_fall_back_from_the_point_to_its_kind_to_all():
-    from solvers.interpolation.problem import Settings, _rest_heights
+    from solvers.interpolation.problem import _rest_heights
     sole = {"ankle": 0.06, "toe": 0.02}
-    hard, refit = Settings(key_poses="hard"), Settings(key_poses="refit")
-    assert _rest_heights({}, sole, hard) == {"ankle.L": 0.06, "toe.L": 0.02, "ankle.R": 0.06, "toe.R": 0.02}
-    r = _rest_heights({"toe.L": [0.03, 0.04], "ankle.R": []}, sole, hard)
+    assert _rest_heights({}, sole) == {"ankle.L": 0.06, "toe.L": 0.02, "ankle.R": 0.06, "toe.R": 0.02}
+    r = _rest_heights({"toe.L": [0.03, 0.04], "ankle.R": []}, sole)
     assert r["toe.L"] == pytest.approx(0.035) and r["toe.R"] == pytest.approx(0.035)
     assert r["ankle.L"] == pytest.approx(0.075) and r["ankle.R"] == pytest.approx(0.075)
-    r = _rest_heights({"toe.L": [0.03], "ankle.R": [0.05]}, sole, hard)
+    r = _rest_heights({"toe.L": [0.03], "ankle.R": [0.05]}, sole)
     assert r["ankle.L"] == pytest.approx(0.05) and r["toe.R"] == pytest.approx(0.03)
-    assert _rest_heights({"toe.L": [0.03]}, sole, refit)["toe.L"] == 0.02
 
 
 def test_soft_ends_rise_from_where_the_phase_rests(walk):
