@@ -818,6 +818,10 @@ def _keys_in(key_frames, s, e):
     return [i for i, k in enumerate(key_frames) if s <= k <= e]
 
 
+# warn when held key poses put a foot point's rest this far off its stated sole height (m)
+REST_WARN_M = 0.01
+
+
 def _rest_heights(by_point, sole):
     """Per foot point, the height (m) it rests at in ground contact: where held key poses
     inside its phases put it.
@@ -885,6 +889,13 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                 inside[point, s, e] = P_key[_keys_in(key_frames, s + 1, e - 1), _P[point], 2]
     rest = _rest_heights({p: [z for (q, _, _), zs in inside.items() if q == p for z in zs]
                           for p in names.FOOT_CONTACT_POINTS}, sole)
+    off = {p: z - sole["ankle" if p.startswith("ankle") else "toe"] for p, z in rest.items()}
+    far = [p for p in names.FOOT_CONTACT_POINTS if abs(off[p]) > REST_WARN_M]
+    if far:
+        where = ", ".join(f"{p} {abs(off[p]) * 100:.1f} cm {'above' if off[p] > 0 else 'below'}" for p in far)
+        warnings.append(f"the held key poses put the feet off their sole heights ({where}); their ground "
+                        "contacts are held there. If the feet stand on the floor, correct the key poses or "
+                        "the actor's heel and ball heights")
     for (point,), ranges in by_kind["ground"].items():
         h = sole["ankle" if point.startswith("ankle") else "toe"]
         for s, e in _merge_runs(ranges):

@@ -27,6 +27,14 @@ def walk():
     return capture, truth, kr, true_sole
 
 
+def kr_with_soles(kr, sole):
+    """A copy of the keyframe result ``kr`` stating other sole heights."""
+    import copy
+    out = copy.deepcopy(kr)
+    out.actors[0].extra["sole_heights_m"] = dict(sole)
+    return out
+
+
 def _phase(prob, point, start):
     return next(ph for ph in prob.ground if ph.point == point and ph.start == start)
 
@@ -49,6 +57,11 @@ def test_held_key_poses_inside_a_phase_set_its_height(walk):
     for point, kind in (("ankle.R", "ankle"), ("toe.R", "toe")):
         assert prob.sole_height(point) == pytest.approx(true_sole[kind], abs=1e-4)
     assert prob.sole == kr.actors[0].extra["sole_heights_m"]       # the stated soles are kept
+    # and the user hears of it
+    warned = [w for w in prob.warnings if "off their sole heights" in w]
+    assert len(warned) == 1 and "toe.L 1.5 cm above" in warned[0] and "ankle.R 1.5 cm above" in warned[0]
+    exact = pr.build_problem(capture, kr_with_soles(kr, true_sole), "athlete", pr.Settings())
+    assert not [w for w in exact.warnings if "off their sole heights" in w]
     # refitted key poses move with the motion: the stated sole height stands
     refit = pr.build_problem(capture, kr, "athlete", pr.Settings(key_poses="refit"))
     assert _phase(refit, "toe.L", 3).target[2] == pytest.approx(true_sole["toe"] - LOW)
