@@ -166,6 +166,7 @@ class Energy:
         self.block_tridiagonal = bool(np.all(k2 == k1 + 1))
         self._sta_k1 = np.eye(K)[:, k1] if len(k1) else np.zeros((K, 0))     # (K, P) one-hot
         self._sta_k2 = np.eye(K)[:, k2] if len(k2) else np.zeros((K, 0))
+        self._sta_blocks = self._stationary_blocks() if len(k1) and self.block_tridiagonal and K > 1 else None
         self.rows_img = slice(0, 2 * N_POINTS)
         self.rows_hint = slice(self.rows_img.stop, self.rows_img.stop + N_BONES)
         self.rows_ground = slice(self.rows_hint.stop, self.rows_hint.stop + 4)
@@ -190,9 +191,41 @@ class Energy:
         self._dist_cols = self.layout.dist.start + np.arange(nd)
         self._prior_jac = None
 
+    def _stationary_blocks(self):
+        """Constants that put the stationary rows into the blocks by products per keyframe.
+
+        A stationary row depends on one point of two neighbouring keyframes, so its share
+        of a keyframe's blocks is that keyframe's point Jacobian rows, weighted: ``D[k]``
+        gains ``dX[k]^T diag(wd[k]) dX[k]``, ``E[k]`` gains ``-dX[k+1]^T diag(we[k]) dX[k]``,
+        and the gradient and ``C`` gain ``dX[k]^T`` times the rows' residuals and shared
+        Jacobians scattered to the keyframe by ``M``.  Only the stationary points' rows
+        (``cols`` of the 54) take part.
+        """
+        K, sig = self.K, self.w.stationary
+        k1, k2, p = self.sta.T
+        rows = 3 * p[:, None] + np.arange(3)                                   # (P, 3)
+        cols = np.unique(rows)
+        pos = np.searchsorted(cols, rows)                                      # (P, 3) into cols
+        nr, P = len(cols), len(k1)
+        wd = np.zeros((K, nr))
+        we = np.zeros((K - 1, nr))
+        M = np.zeros((K * nr, 3 * P))
+        for i in range(P):
+            for c in range(3):
+                wd[k1[i], pos[i, c]] += 1.0 / sig ** 2
+                wd[k2[i], pos[i, c]] += 1.0 / sig ** 2
+                we[k1[i], pos[i, c]] += 1.0 / sig ** 2
+                M[k1[i] * nr + pos[i, c], 3 * i + c] -= 1.0 / sig
+                M[k2[i] * nr + pos[i, c], 3 * i + c] += 1.0 / sig
+        return cols, rows, wd, we, M
+
     # -- terms ---------------------------------------------------------------
     def frame_terms(self, X, shared, jac=True):
-        """Per-keyframe residuals.
+        """Per-keyframe residuals, with their point derivatives as one dense array.
+
+        The solver takes the derivatives by kind of row (:meth:`_frame_terms`, in
+        :meth:`normal_blocks`); this dense form is their definition, which the tests
+        compare against.
 
         Returns
         -------
@@ -202,14 +235,49 @@ class Energy:
         JS : ndarray (K, M, n_shared) or None
             Derivatives with respect to the shared parameters at fixed ``X``.
         """
+        r, JS, parts = self._frame_terms(X, shared, jac)
+        if not jac:
+            return r, None, None
+        K, M = self.K, self.M
+        jp, g, gz, u = parts
+        JX = np.zeros((K, M, N_POINTS, 3))
+        jj = self._jj
+        JX[:, 2 * jj, jj, :] = jp[:, :, 0, :]
+        JX[:, 2 * jj + 1, jj, :] = jp[:, :, 1, :]
+        pa, ch = _ENDS[:, 0], _ENDS[:, 1]
+        rows = self._rows_hint
+        JX[:, rows, ch, :] += g
+        JX[:, rows, pa, :] -= g
+        JX[:, self._rows_ground, _FOOT, 2] = gz
+        if u is not None:
+            a, b = self.dist_pts[:, 0], self.dist_pts[:, 1]
+            JX[:, self._rows_dist, a, :] += u
+            JX[:, self._rows_dist, b, :] -= u
+        return r, JX.reshape(K, M, NX), JS
+
+    def _frame_terms(self, X, shared, jac):
+        """:meth:`frame_terms` with the point derivatives by kind of row, not as one
+        mostly-zero (K, M, 54) array.
+
+        Returns
+        -------
+        r : ndarray (K, M)
+        JS : ndarray (K, M, n_shared) or None
+        parts : tuple or None
+            ``(jp, g, gz, u)``: the image rows' derivatives with respect to
+            their point (K, 18, 2, 3); the hint rows' with respect to the
+            child point, the parent's being the opposite (K, 17, 3); the
+            ground rows' with respect to their foot point's height (K, 4); the
+            distance rows' with respect to the first point, the second's
+            being the opposite (K, n_distance, 3), or None without distance
+            contacts.
+        """
         K, M, w, L = self.K, self.M, self.w, self.layout
         R, t, f, dR, dt, df = self.cam.evaluate(shared[L.cam])
-        glen = np.exp(shared[L.lengths])
-        blen = glen[BONE_GROUP]
         soles = shared[L.soles]
         r = np.zeros((K, M))
-        JX = np.zeros((K, M, N_POINTS, 3)) if jac else None
         JS = np.zeros((K, M, L.n)) if jac else None
+        jp = g = gz = u = None
         ncam = self.cam.n_params
 
         # E_p: projection
@@ -228,13 +296,11 @@ class Energy:
             A[..., 0, 2] = -fk * xz / z
             A[..., 1, 2] = -fk * yz / z
             A *= ww[..., None, None]
-            Jp = np.einsum("kjab,kbc->kjac", A, R)                          # (K, 18, 2, 3)
-            jj = self._jj
-            JX[:, 2 * jj, jj, :] = Jp[:, :, 0, :]
-            JX[:, 2 * jj + 1, jj, :] = Jp[:, :, 1, :]
+            jp = np.einsum("kjab,kbc->kjac", A, R)                          # (K, 18, 2, 3)
             if ncam:
-                dXc = np.einsum("pab,kjb->pkja", dR, X) + dt[:, None, None, :]   # (p, K, 18, 3)
-                Jc = np.einsum("kjab,pkjb->kjap", A, dXc)                      # (K, 18, 2, p)
+                # batched products (BLAS) rather than einsum: this runs at every step
+                dXc = X @ dR.transpose(0, 2, 1)[:, None] + dt[:, None, None, :]   # (p, K, 18, 3)
+                Jc = A @ dXc.transpose(1, 2, 3, 0)                                # (K, 18, 2, p)
                 Jc[..., 0, :] += (ww * xz)[..., None] * df
                 Jc[..., 1, :] += (ww * yz)[..., None] * df
                 JS[:, 0:2 * N_POINTS:2, L.cam] = Jc[:, :, 0, :]
@@ -254,9 +320,6 @@ class Energy:
             s = np.where(far, -1.0, np.where(near, 1.0, np.sign(dz)))
             s = np.where(active, s, 0.0) / w.hint                              # d r / d dz
             g = s[..., None] * R[:, 2][:, None, :]                              # (K, 17, 3)
-            rows = self._rows_hint
-            JX[:, rows, ch, :] += g
-            JX[:, rows, pa, :] -= g
             if self.cam.free_pose:
                 ddz = np.einsum("pa,kba->kbp", dR[:, 2], d)
                 JS[:, self.rows_hint, L.cam] = s[..., None] * ddz
@@ -265,9 +328,8 @@ class Energy:
         sl = soles[_FOOT_SOLE]
         r[:, self.rows_ground] = self._ground_w * (X[:, _FOOT, 2] - sl) / w.ground
         if jac:
-            rows = self._rows_ground
-            JX[:, rows, _FOOT, 2] = self._ground_jx
-            JS[:, rows, self._sole_cols] = self._ground_js
+            gz = self._ground_jx
+            JS[:, self._rows_ground, self._sole_cols] = self._ground_js
 
         # E_c: constant distances
         if self.dist_pts.size:
@@ -278,13 +340,8 @@ class Energy:
             r[:, self.rows_dist] = on * (dn - shared[L.dist]) / w.distance
             if jac:
                 u = dd / dn[..., None] * (on / w.distance)[..., None]
-                rows = self._rows_dist
-                JX[:, rows, a, :] += u
-                JX[:, rows, b, :] -= u
-                JS[:, rows, self._dist_cols] = -on / w.distance
-        if jac:
-            JX = JX.reshape(K, M, NX)
-        return r, JX, JS
+                JS[:, self._rows_dist, self._dist_cols] = -on / w.distance
+        return r, JS, ((jp, g, gz, u) if jac else None)
 
     def cross_terms(self, X):
         """Stationary contacts: residuals (P, 3) of ``X[k2, p] - X[k1, p]``."""
@@ -400,10 +457,23 @@ class Energy:
         from .lm import BlockArrow
         K, ns = self.K, self.layout.n
         nq = dXdq.shape[-1]
-        r, JX, JS = self.frame_terms(X, shared, jac=True)
-        # batched matrix products (BLAS), far faster than einsum here
-        Jq = JX @ dXdq
-        Js = JS if dXds is None else JS + JX @ dXds
+        r, JS, (jp, g, gz, u) = self._frame_terms(X, shared, jac=True)
+        # Each row depends on one or two points: the rows' Jacobian is gathered
+        # from dX/d[q, shared] by kind of row (batched 2 x 3 and 1 x 3 products)
+        # rather than multiplied out of a (K, M, 54) array that is 95 % zeros.
+        dX = dXdq if dXds is None else np.concatenate([dXdq, dXds], axis=-1)
+        n = dX.shape[-1]
+        dX4 = dX.reshape(K, N_POINTS, 3, n)
+        J = np.empty((K, self.M, n))
+        J[:, self.rows_img] = (jp @ dX4).reshape(K, 2 * N_POINTS, n)
+        pa, ch = _ENDS[:, 0], _ENDS[:, 1]
+        J[:, self.rows_hint] = (g[:, :, None, :] @ (dX4[:, ch] - dX4[:, pa]))[:, :, 0]
+        J[:, self.rows_ground] = gz[..., None] * dX4[:, _FOOT, 2]
+        if u is not None:
+            a, b = self.dist_pts[:, 0], self.dist_pts[:, 1]
+            J[:, self.rows_dist] = (u[:, :, None, :] @ (dX4[:, a] - dX4[:, b]))[:, :, 0]
+        Jq = J[..., :nq]
+        Js = JS if dXds is None else JS + J[..., nq:]
         JqT = Jq.transpose(0, 2, 1)
         D = JqT @ Jq
         C = JqT @ Js
@@ -414,7 +484,25 @@ class Energy:
         cost = 0.5 * float(np.sum(r * r))
         E = None
         cross = None
-        if len(self.sta):
+        if self._sta_blocks is not None:
+            rc = self.cross_terms(X)                                              # (P, 3)
+            cost += 0.5 * float(np.sum(rc * rc))
+            cols, rows, wd, we, M = self._sta_blocks
+            k1, k2, _ = self.sta.T
+            dS = dXdq[:, cols]                                                    # (K, nr, nq)
+            dST = dS.transpose(0, 2, 1)
+            D += (dST * wd[:, None, :]) @ dS
+            E = -(dST[1:] * we[:, None, :]) @ dS[:-1]
+            nr = len(cols)
+            gq += (dST @ (M @ rc.ravel()).reshape(K, nr, 1))[..., 0]
+            if dXds is not None:
+                sig = self.w.stationary
+                Jsh = (dXds[k2[:, None], rows] - dXds[k1[:, None], rows]) / sig   # (P, 3, ns)
+                Jsh2 = Jsh.reshape(-1, ns)
+                C += dST @ (M @ Jsh2).reshape(K, nr, ns)
+                S += Jsh2.T @ Jsh2
+                gs += Jsh2.T @ rc.ravel()
+        elif len(self.sta):
             rc = self.cross_terms(X)                                              # (P, 3)
             cost += 0.5 * float(np.sum(rc * rc))
             sig = self.w.stationary

@@ -116,6 +116,39 @@ def test_normal_blocks_are_the_normal_equations(problem):
     assert np.abs(blocks.E).max() > 0
 
 
+def test_stationary_rows_by_keyframe_products_equal_the_pairwise_sums(problem):
+    """The stationary contacts' share of the blocks, by weighted products per keyframe
+    (``Energy._stationary_blocks``), equals the pair-by-pair sums it replaced; and the
+    rows' Jacobian gathered by kind of row equals the dense (K, M, 54) one multiplied out."""
+    cm = CameraModel(problem.K, problem.R, problem.t, problem.focal, problem.principal)
+    e = Energy(problem, cm, Weights(), 0.3, 0.0)
+    assert e._sta_blocks is not None
+    rng = np.random.default_rng(3)
+    L = default_bone_lengths()
+    q = rng.normal(0.0, 0.2, (problem.K, N_DOFS))
+    X, J = fk_with_jacobian(q, L)
+    dXds = rng.normal(size=(problem.K, 54, e.layout.n))
+    s = np.concatenate([np.log(L[[list(BONE_GROUP).index(g) for g in range(10)]]), [0.07, 0.025, 0.0]])
+    c1, g1, fast = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    e._sta_blocks = None
+    c2, g2, pairwise = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    scale = np.abs(pairwise.dense()).max()
+    assert c1 == pytest.approx(c2, rel=1e-12)
+    assert np.allclose(g1, g2, rtol=0, atol=1e-10 * np.abs(g2).max())
+    assert np.allclose(fast.dense(), pairwise.dense(), rtol=0, atol=1e-10 * scale)
+    # the frame rows: gathered by kind (normal_blocks) = dense JX products (frame_terms)
+    r, JX, JS = e.frame_terms(X, s)
+    Jq = JX @ J[:, :, :N_DOFS]
+    Js = JS + JX @ dXds
+    D_dense = Jq.transpose(0, 2, 1) @ Jq
+    C_dense = Jq.transpose(0, 2, 1) @ Js
+    sta, e.sta = e.sta, e.sta[:0]          # the frames' rows alone
+    _, _, frames_only = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    e.sta = sta
+    assert np.allclose(frames_only.D, D_dense, rtol=0, atol=1e-10 * np.abs(D_dense).max())
+    assert np.allclose(frames_only.C, C_dense, rtol=0, atol=1e-10 * np.abs(C_dense).max())
+
+
 def test_step2_with_block_and_dense_systems_agrees(problem, monkeypatch):
     """The same Levenberg-Marquardt iterations whether the matrix is blocks or dense."""
     cm = CameraModel(problem.K, problem.R, problem.t, problem.focal, problem.principal)
