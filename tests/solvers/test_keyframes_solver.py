@@ -97,18 +97,24 @@ def problem():
     return build_problem(parse_capture(doc))
 
 
-def test_normal_blocks_are_the_normal_equations(problem):
+def _random_system(problem, seed):
+    """The fixture's energy at random poses: (energy, X, dX/dq, dX/dshared (random), shared)."""
     cm = CameraModel(problem.K, problem.R, problem.t, problem.focal, problem.principal)
     e = Energy(problem, cm, Weights(), 0.3, 0.0)
-    assert len(e.sta) and e.block_tridiagonal
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     L = default_bone_lengths()
     q = rng.normal(0.0, 0.2, (problem.K, N_DOFS))
     X, J = fk_with_jacobian(q, L)
     dXds = rng.normal(size=(problem.K, 54, e.layout.n))
     s = np.concatenate([np.log(L[[list(BONE_GROUP).index(g) for g in range(10)]]), [0.07, 0.025, 0.0]])
-    c1, g1, blocks = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
-    c2, g2, A = e.normal_equations(X, J[:, :, :N_DOFS], dXds, s)
+    return e, X, J[:, :, :N_DOFS], dXds, s
+
+
+def test_normal_blocks_are_the_normal_equations(problem):
+    e, X, dXdq, dXds, s = _random_system(problem, 2)
+    assert len(e.sta) and e.block_tridiagonal
+    c1, g1, blocks = e.normal_blocks(X, dXdq, dXds, s)
+    c2, g2, A = e.normal_equations(X, dXdq, dXds, s)
     assert isinstance(blocks, BlockArrow) and blocks.E is not None
     assert c1 == c2 and np.array_equal(g1, g2)
     assert np.allclose(blocks.dense(), A, rtol=0, atol=1e-9 * np.abs(A).max())
@@ -120,30 +126,23 @@ def test_stationary_rows_by_keyframe_products_equal_the_pairwise_sums(problem):
     """The stationary contacts' share of the blocks, by weighted products per keyframe
     (``Energy._stationary_blocks``), equals the pair-by-pair sums it replaced; and the
     rows' Jacobian gathered by kind of row equals the dense (K, M, 54) one multiplied out."""
-    cm = CameraModel(problem.K, problem.R, problem.t, problem.focal, problem.principal)
-    e = Energy(problem, cm, Weights(), 0.3, 0.0)
+    e, X, dXdq, dXds, s = _random_system(problem, 3)
     assert e._sta_blocks is not None
-    rng = np.random.default_rng(3)
-    L = default_bone_lengths()
-    q = rng.normal(0.0, 0.2, (problem.K, N_DOFS))
-    X, J = fk_with_jacobian(q, L)
-    dXds = rng.normal(size=(problem.K, 54, e.layout.n))
-    s = np.concatenate([np.log(L[[list(BONE_GROUP).index(g) for g in range(10)]]), [0.07, 0.025, 0.0]])
-    c1, g1, fast = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    c1, g1, fast = e.normal_blocks(X, dXdq, dXds, s)
     e._sta_blocks = None
-    c2, g2, pairwise = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    c2, g2, pairwise = e.normal_blocks(X, dXdq, dXds, s)
     scale = np.abs(pairwise.dense()).max()
     assert c1 == pytest.approx(c2, rel=1e-12)
     assert np.allclose(g1, g2, rtol=0, atol=1e-10 * np.abs(g2).max())
     assert np.allclose(fast.dense(), pairwise.dense(), rtol=0, atol=1e-10 * scale)
     # the frame rows: gathered by kind (normal_blocks) = dense JX products (frame_terms)
     r, JX, JS = e.frame_terms(X, s)
-    Jq = JX @ J[:, :, :N_DOFS]
+    Jq = JX @ dXdq
     Js = JS + JX @ dXds
     D_dense = Jq.transpose(0, 2, 1) @ Jq
     C_dense = Jq.transpose(0, 2, 1) @ Js
     sta, e.sta = e.sta, e.sta[:0]          # the frames' rows alone
-    _, _, frames_only = e.normal_blocks(X, J[:, :, :N_DOFS], dXds, s)
+    _, _, frames_only = e.normal_blocks(X, dXdq, dXds, s)
     e.sta = sta
     assert np.allclose(frames_only.D, D_dense, rtol=0, atol=1e-10 * np.abs(D_dense).max())
     assert np.allclose(frames_only.C, C_dense, rtol=0, atol=1e-10 * np.abs(C_dense).max())
