@@ -820,6 +820,8 @@ def _keys_in(key_frames, s, e):
 
 # warn when held key poses put a foot point's rest this far off its stated sole height (m)
 REST_WARN_M = 0.01
+# foot point -> the sole (``sole_heights_m`` key) below it
+_SOLE_KIND = {p: "ankle" if p.startswith("ankle") else "toe" for p in names.FOOT_CONTACT_POINTS}
 
 
 def _rest_heights(by_point, sole):
@@ -851,8 +853,8 @@ def _rest_heights(by_point, sole):
     dict of str to float
         Every foot point's rest height.
     """
-    kind = {p: "ankle" if p.startswith("ankle") else "toe" for p in names.FOOT_CONTACT_POINTS}
-    own = {p: float(np.mean(z)) for p, z in by_point.items() if z}
+    kind = _SOLE_KIND
+    own = {p: float(np.mean(z)) for p, z in by_point.items() if len(z)}
     out = {}
     for p, k in kind.items():
         if p in own:
@@ -880,25 +882,26 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
     shift_tol = settings.max_contact_shift_m
     if settings.key_poses in ("refit", "soft"):
         shift_tol += settings.key_depth_sigma_m
+    runs = {point: _merge_runs(ranges) for (point,), ranges in by_kind["ground"].items()}
     # the heights of held key poses inside each ground phase (its ends excluded), per phase
     # and per point: where the points rest (_rest_heights)
-    inside = {}
+    inside, by_point = {}, {}
     if settings.key_poses == "hard":
-        for (point,), ranges in by_kind["ground"].items():
-            for s, e in _merge_runs(ranges):
+        for point, phases in runs.items():
+            for s, e in phases:
                 inside[point, s, e] = P_key[_keys_in(key_frames, s + 1, e - 1), _P[point], 2]
-    rest = _rest_heights({p: [z for (q, _, _), zs in inside.items() if q == p for z in zs]
-                          for p in names.FOOT_CONTACT_POINTS}, sole)
-    off = {p: z - sole["ankle" if p.startswith("ankle") else "toe"] for p, z in rest.items()}
+                by_point.setdefault(point, []).extend(inside[point, s, e])
+    rest = _rest_heights(by_point, sole)
+    off = {p: z - sole[_SOLE_KIND[p]] for p, z in rest.items()}
     far = [p for p in names.FOOT_CONTACT_POINTS if abs(off[p]) > REST_WARN_M]
     if far:
         where = ", ".join(f"{p} {abs(off[p]) * 100:.1f} cm {'above' if off[p] > 0 else 'below'}" for p in far)
         warnings.append(f"the held key poses put the feet off their sole heights ({where}); their ground "
                         "contacts are held there. If the feet stand on the floor, correct the key poses or "
                         "the actor's heel and ball heights")
-    for (point,), ranges in by_kind["ground"].items():
-        h = sole["ankle" if point.startswith("ankle") else "toe"]
-        for s, e in _merge_runs(ranges):
+    for point, phases in runs.items():
+        h = sole[_SOLE_KIND[point]]
+        for s, e in phases:
             ks = _keys_in(key_frames, s, e)
             target = None
             if ks:
