@@ -6,6 +6,7 @@ Run from the repository root (the data live in ``../shared/evaldata`` or
     .venv/bin/python benchmarks/interpolation.py [--quick] [--motions cmu,jump,run,walk]
         [--no-speed] [--repeat 3] [--key-poses auto|hard|refit|soft] [--force-rate W]
         [--set NAME=VALUE] [--seeds 0 1 2] [--estimated-keys]
+        [--floor lowest|flat] [--contact-tol M] [--contact-above-stance]
 
 Accuracy (table 1).  Each motion (CMU 01_01 jumps; DeepMimic jump, run, walk)
 is made exactly representable by the skeleton (``Motion.rigidified``),
@@ -13,7 +14,11 @@ resampled to 30 fps, seen by a static camera (``scenes.static_camera``), and
 annotated as ``scenes.make_capture`` does: ``track`` observations with
 sigma = 2 px at every in-between frame, 11 of the 18 points tracked, about
 3.5 % of the frames as keyframes (evenly spaced, the first and last
-included) with their true key poses, ground contacts detected from the data.
+included) with their true key poses, ground contacts detected from the data
+(``solvers.scenes.detect_ground_contacts``: a foot point within 5 cm of the
+floor and slower than 0.5 m/s; ``--contact-tol`` and ``--contact-above-stance``
+change the 5 cm and measure it from each point's own stance level), the floor
+under the lowest slow sole (``--floor flat``: where the feet stand flat).
 The key poses are exact so the table measures the interpolation alone (table
 2, ``benchmarks/grf_opensim.py``, runs the whole pipeline).  Methods, as in the
 paper's comparison:
@@ -69,7 +74,8 @@ from solvers.scenes.cameras import static_camera  # noqa: E402
 from solvers.scenes.capture_builder import make_capture  # noqa: E402
 from solvers.skeleton import DOF_NAMES, forward_kinematics  # noqa: E402
 
-from benchmarks.settings_options import add_settings_options, settings_overrides  # noqa: E402
+from benchmarks.settings_options import (add_contact_options, add_settings_options, contact_options,  # noqa: E402
+                                         settings_overrides)
 
 G = 9.81
 NOISE_PX = 2.0
@@ -82,15 +88,19 @@ def evaldata():
     return Path(d)
 
 
-def load(name, quick):
+def load(name, quick, contacts=None, floor="lowest"):
+    """The motion ``name``; ``contacts``, ``floor``: the loaders' ``contact_options`` (None:
+    their defaults) and ``floor``."""
     from solvers.scenes.evaldata import load_bvh, load_deepmimic
     base = evaldata()
     if name == "cmu":
-        m = load_bvh(str(base / "cmu_fairmotion" / "01_01.bvh"), fps=30.0)
+        m = load_bvh(str(base / "cmu_fairmotion" / "01_01.bvh"), fps=30.0, contact_options=contacts,
+                     floor=floor)
         n = 120 if quick else 240
         m = replace(m, points=m.points[:n], ground_contacts={k: v[:n] for k, v in m.ground_contacts.items()})
     else:
-        m = load_deepmimic(str(base / "deepmimic" / f"humanoid3d_{name}.txt"), fps=30.0)
+        m = load_deepmimic(str(base / "deepmimic" / f"humanoid3d_{name}.txt"), fps=30.0,
+                           contact_options=contacts, floor=floor)
     return m.rigidified()
 
 
@@ -142,8 +152,8 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             "status": status}
 
 
-def run_motion(name, quick, overrides=None, estimated=False, seed=0):
-    motion = load(name, quick)
+def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=None, floor="lowest"):
+    motion = load(name, quick, contacts, floor)
     capture, truth, kr = scene(motion, seed=seed, estimated=estimated)
     keys = np.array(capture.actors[0].keyframes)
     frames = np.arange(keys[0], keys[-1] + 1)
@@ -283,6 +293,7 @@ def main(argv=None):
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
     add_settings_options(ap, ("auto", "hard", "refit", "soft"), "table 1")
+    add_contact_options(ap)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="S",
                     help="noise seeds of table 1 (default 0); with several, one table each and "
                          "the full method's joint error per motion over them")
@@ -302,7 +313,8 @@ def main(argv=None):
             print(f"noise seed {seed}")
         results = {}
         for name in args.motions.split(","):
-            results[name] = run_motion(name, args.quick, overrides, args.estimated_keys, seed)
+            results[name] = run_motion(name, args.quick, overrides, args.estimated_keys, seed,
+                                       contact_options(args), args.floor)
             full.setdefault(name, []).append(results[name][1]["full"]["err_cm"])
         print_table(results)
     if len(args.seeds) > 1:

@@ -36,6 +36,12 @@ Figures, per setting:
 ``--given-soles`` writes the recordings' heel and ball heights into the capture
 (``sole_heights_m``), as a user who knows what the actor wears would.
 
+``--contact-tol M`` and ``--contact-above-stance`` label the recordings' ground
+contacts otherwise (``solvers.scenes.detect_ground_contacts``; not for ``--moments``):
+within M metres of the floor, or of each foot point's own stance level;
+``--floor flat`` puts the floor where the feet stand flat, not under the lowest
+slow sole.
+
 ``--moments DIR`` measures on other recordings instead: CMU clips that are not in
 ``../shared``, each sampled at 8 moments (15, 25, ..., 85 % of the clip, two
 consecutive frames each; ``solvers.scenes.cmu_frames``), the moments as the 8
@@ -76,22 +82,27 @@ from solvers.formats import parse_capture  # noqa: E402
 from solvers.keyframes.problem import build_problem  # noqa: E402
 from solvers.keyframes.solve import solve_problem  # noqa: E402
 
+from benchmarks.settings_options import add_contact_options, contact_options  # noqa: E402
+
 EVALDATA = ROOT.parent / "shared" / "evaldata"
 WIDTH, HEIGHT = 1280, 720
 
 
-def load_motions():
-    """The benchmark motions (name, Motion, camera azimuth), those whose files exist."""
+def load_motions(contacts=None, floor="lowest"):
+    """The benchmark motions (name, Motion, camera azimuth), those whose files exist;
+    ``contacts``, ``floor``: the loaders' ``contact_options`` (None: their defaults) and
+    ``floor``."""
     out = []
     bvh = EVALDATA / "cmu_fairmotion" / "01_01.bvh"
     if bvh.exists():
-        m = scenes.load_bvh(str(bvh), fps=30.0)
+        m = scenes.load_bvh(str(bvh), fps=30.0, contact_options=contacts, floor=floor)
         # two forward jumps with their run-up and landings (3.7 s)
         out.append(("cmu_01_01", m.subclip(30, 140), 60.0))
     for clip, az in (("jump", 30.0), ("walk", 60.0)):
         path = EVALDATA / "deepmimic" / f"humanoid3d_{clip}.txt"
         if path.exists():
-            out.append((f"deepmimic_{clip}", scenes.load_deepmimic(str(path), fps=30.0), az))
+            out.append((f"deepmimic_{clip}", scenes.load_deepmimic(str(path), fps=30.0, contact_options=contacts,
+                                                                    floor=floor), az))
     return out
 
 
@@ -187,6 +198,7 @@ def main():
     parser.add_argument("--given-soles", action="store_true",
                         help="give the solve the recordings' sole heights (sole_heights_m), as a user "
                              "who knows the footwear would")
+    add_contact_options(parser)
     parser.add_argument("--lines", action="store_true",
                         help="the focal length measured from 2 and 4 wall edges a direction "
                              "(Focal Length from Lines) instead of the known and unknown cameras")
@@ -202,7 +214,7 @@ def main():
         if motions is None:
             return 2
     else:
-        motions = load_motions()
+        motions = load_motions(contact_options(args), args.floor)
     if not motions:
         print(f"no recorded motion in {EVALDATA}; nothing to measure")
         return

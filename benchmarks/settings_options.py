@@ -1,5 +1,7 @@
-"""The interpolation-settings options the benchmarks share: ``--key-poses``, ``--force-rate``
-and ``--set NAME=VALUE``, and the ``Settings`` overrides they ask for."""
+"""The options the benchmarks share: the interpolation settings (``--key-poses``,
+``--force-rate``, ``--set NAME=VALUE``) and the ``Settings`` overrides they ask for; how the
+recordings' floor is placed and their ground contacts labelled (``--floor``, ``--contact-tol``,
+``--contact-above-stance``)."""
 
 import sys
 
@@ -29,3 +31,27 @@ def settings_overrides(args):
             print(f"error: --set {item}: expected NAME=NUMBER", file=sys.stderr)
             return None
     return out
+
+
+def add_contact_options(parser):
+    """Add the floor and contact-labelling options (the loaders' ``floor`` and
+    ``solvers.scenes.detect_ground_contacts``)."""
+    parser.add_argument("--floor", choices=("lowest", "flat"), default="lowest",
+                        help="put the recordings' floor under their lowest slow sole (default) or "
+                             "where their feet stand flat")
+    parser.add_argument("--contact-tol", type=float, default=None, metavar="M",
+                        help="label a foot point in ground contact within M metres of the floor "
+                             "(default: the loaders' 0.05)")
+    parser.add_argument("--contact-above-stance", action="store_true",
+                        help="measure --contact-tol above each foot point's own stance level, "
+                             "not above the floor")
+
+
+def contact_options(args):
+    """The loaders' ``contact_options`` for the options given (None: their defaults)."""
+    out = {}
+    if args.contact_tol is not None:
+        out["height_tol_m"] = float(args.contact_tol)
+    if args.contact_above_stance:
+        out["above_stance"] = True
+    return out or None

@@ -89,13 +89,46 @@ def _estimate_sole_heights(points, height_guess_m):
     return {"ankle": float(toe_h + max(np.mean(diffs), 0.0)), "toe": float(toe_h)}
 
 
-def _level_floor(points, sole, fps, tips=None):
+FLOORS = ("lowest", "flat")
+
+
+def _flat_floor(points, sole, fps):
+    """The level the feet stand on flat (m), or None: per foot, the median sole height of
+    its heel and of its ball over the frames where both are within 2 cm of their lowest
+    (2nd percentile) and the heel moves slower than 0.2 m/s; the mean over the feet that
+    have two such frames."""
+    gaps = []
+    for side in ("L", "R"):
+        a = points[:, _P[f"ankle.{side}"]]
+        t = points[:, _P[f"toe.{side}"], 2]
+        speed = np.linalg.norm(np.gradient(a, axis=0), axis=1) * fps
+        flat = ((a[:, 2] < np.percentile(a[:, 2], 2) + 0.02) & (t < np.percentile(t, 2) + 0.02)
+                & (speed < 0.2))
+        if flat.sum() >= 2:
+            gaps += [np.median(a[flat, 2]) - sole["ankle"], np.median(t[flat]) - sole["toe"]]
+    return float(np.mean(gaps)) if gaps else None
+
+
+def _level_floor(points, sole, fps, tips=None, floor="lowest"):
     """Shift points so the soles' floor is at z = 0; return (points, shift).
 
-    The floor is the lowest sole level the feet rest on: per foot point, the
+    ``"lowest"``: the lowest sole level the feet rest on: per foot point, the
     1st percentile of its sole height over the frames where it moves slower
     than 0.2 m/s (single-frame glitches do not count), lowest of the points.
+    ``"flat"``: the level the feet stand on flat (:func:`_flat_floor`; the
+    lowest without flat-foot frames).  A recording's stance is noisy and dips,
+    so the lowest level lies under it: the DeepMimic walk's stance 0.5 cm above
+    it, the run's 2.5 cm, CMU 01_01's 1.2 cm.
     """
+    if floor not in FLOORS:
+        raise ValueError(f"floor: {floor!r} is not one of {', '.join(FLOORS)}")
+    shift = _flat_floor(points, sole, fps) if floor == "flat" else None
+    if shift is not None:
+        out = points.copy()
+        out[..., 2] -= shift
+        if tips is not None:
+            tips = {k: v - np.array([0.0, 0.0, shift]) for k, v in tips.items()}
+        return out, shift, tips
     levels = []
     for p in names.FOOT_CONTACT_POINTS:
         x = points[:, _P[p]]
@@ -112,12 +145,25 @@ def _level_floor(points, sole, fps, tips=None):
     return out, lowest, tips
 
 
+# detect_ground_contacts(above_stance=True): the frames a foot point's stance
+# level is measured over are those within this height of the floor (and slow),
+# the default contact tolerance
+STANCE_WINDOW_M = 0.05
+
+
 def detect_ground_contacts(points, fps, sole_heights, toe_tips=None, height_tol_m=0.05,
-                           speed_tol_mps=0.5, forefoot_speed_tol_mps=1.0, min_duration_s=0.05):
+                           speed_tol_mps=0.5, forefoot_speed_tol_mps=1.0, min_duration_s=0.05,
+                           above_stance=False):
     """Ground contacts of the foot points from sole height and speed.
 
     A foot point is in contact when its sole is within ``height_tol_m`` of
     the floor (``z = 0``) and it moves slower than ``speed_tol_mps``.  With
+    ``above_stance``, ``height_tol_m`` is measured from the point's own stance
+    level instead: the median height of its sole over the frames where it is
+    within :data:`STANCE_WINDOW_M` of the floor and that slow (the floor if
+    fewer than two).  A recording's feet need not stand exactly on the floor
+    its loader fits (the DeepMimic walk's balls stand 0.5 cm above it, the
+    run's 3 cm), so a tolerance tighter than the default 5 cm needs it.  With
     ``toe_tips``, the forefoot (``toe.*``) also counts as in contact while the
     toe tip is that low and slower than ``forefoot_speed_tol_mps``: in a
     push-off the ball of the foot rises while the toes still press the floor,
@@ -133,6 +179,9 @@ def detect_ground_contacts(points, fps, sole_heights, toe_tips=None, height_tol_
         ``{"ankle": m, "toe": m}``; the toe tip's sole is taken ``toe`` below it.
     toe_tips : dict, optional
         ``{"toe.L": (F, 3), "toe.R": (F, 3)}`` toe-tip positions (m).
+    above_stance : bool
+        Measure ``height_tol_m`` above each point's stance level, not above
+        the floor.
 
     Returns
     -------
@@ -143,7 +192,12 @@ def detect_ground_contacts(points, fps, sole_heights, toe_tips=None, height_tol_
 
     def test(x, h, vmax):
         speed = np.linalg.norm(np.gradient(x, axis=0), axis=1) * fps
-        return (x[:, 2] - h < height_tol_m) & (speed < vmax)
+        gap = x[:, 2] - h
+        level = 0.0
+        if above_stance:
+            stance = (gap < STANCE_WINDOW_M) & (speed < vmax)
+            level = float(np.median(gap[stance])) if stance.sum() >= 2 else 0.0
+        return (gap - level < height_tol_m) & (speed < vmax)
 
     for p, x in _foot_points(points).items():
         h = sole_heights["ankle" if p.startswith("ankle") else "toe"]
@@ -175,7 +229,7 @@ def _handedness_fix(points):
     return points * np.array([-1.0, 1.0, 1.0]), True
 
 
-def _finish(name, fps, points, sole, mass_kg, meta, fps_out, detect, tips=None):
+def _finish(name, fps, points, sole, mass_kg, meta, fps_out, detect, tips=None, floor="lowest"):
     points, mirrored = _handedness_fix(points)
     if mirrored and tips is not None:
         tips = {k: v * np.array([-1.0, 1.0, 1.0]) for k, v in tips.items()}
@@ -184,7 +238,7 @@ def _finish(name, fps, points, sole, mass_kg, meta, fps_out, detect, tips=None):
         if tips is not None:
             tips = {k: resample_points(v, fps, fps_out) for k, v in tips.items()}
         fps = float(fps_out)
-    points, shift, tips = _level_floor(points, sole, fps, tips)
+    points, shift, tips = _level_floor(points, sole, fps, tips, floor)
     contacts = detect_ground_contacts(points, fps, sole, tips, **(detect or {}))
     lengths = measured_lengths(points).mean(axis=0)
     sym = symmetric_lengths(lengths)
@@ -345,7 +399,8 @@ def bvh_points(joints, data, scale=CMU_UNIT_M, source="BVH"):
     return P, tips
 
 
-def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_options=None):
+def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_options=None,
+             floor="lowest"):
     """Load a BVH recording (CMU skeleton naming) as a Motion.
 
     Mapping: ``pelvis`` is the midpoint of the two hip joints (``LeftUpLeg``,
@@ -370,12 +425,15 @@ def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_
         Motion name; default the file name without extension.
     contact_options : dict, optional
         Thresholds for :func:`detect_ground_contacts`.
+    floor : {"lowest", "flat"}
+        Where ``z = 0`` goes (:func:`_level_floor`): under the lowest slow sole,
+        or where the feet stand flat.
 
     Returns
     -------
     Motion
-        ``q`` None, lengths measured (mean over frames), floor at the lowest
-        sole, contacts detected, ``meta`` with the source and floor shift.
+        ``q`` None, lengths measured (mean over frames), the floor at
+        ``z = 0``, contacts detected, ``meta`` with the source and floor shift.
 
     Raises
     ------
@@ -400,7 +458,7 @@ def load_bvh(path, fps=None, scale=CMU_UNIT_M, mass_kg=70.0, name=None, contact_
     meta = {"source": os.path.abspath(path), "format": "bvh", "fps_file": fps_file, "scale_m": scale,
             "dropped_leading_frames": dropped}
     name = name or os.path.splitext(os.path.basename(path))[0]
-    return _finish(name, fps_file, P, sole, mass_kg, meta, fps, contact_options, tips)
+    return _finish(name, fps_file, P, sole, mass_kg, meta, fps, contact_options, tips, floor)
 
 
 # ---------------------------------------------------------------------------
@@ -425,7 +483,7 @@ def _quat_wxyz(q):
     return Rotation.from_quat(np.concatenate([q[..., 1:], q[..., :1]], -1)).as_matrix()
 
 
-def load_deepmimic(path, character_path=None, fps=None, name=None, contact_options=None):
+def load_deepmimic(path, character_path=None, fps=None, name=None, contact_options=None, floor="lowest"):
     """Load a DeepMimic motion clip (``humanoid3d_*.txt``) as a Motion.
 
     Each frame is ``[dt, root position (3), root rotation (w, x, y, z), then
@@ -455,6 +513,9 @@ def load_deepmimic(path, character_path=None, fps=None, name=None, contact_optio
         Motion name; default ``deepmimic_<clip>``.
     contact_options : dict, optional
         Thresholds for :func:`detect_ground_contacts`.
+    floor : {"lowest", "flat"}
+        Where ``z = 0`` goes (:func:`_level_floor`): under the lowest slow sole,
+        or where the feet stand flat.
 
     Returns
     -------
@@ -526,4 +587,5 @@ def load_deepmimic(path, character_path=None, fps=None, name=None, contact_optio
     clip_name = os.path.splitext(os.path.basename(path))[0].replace("humanoid3d_", "")
     meta = {"source": os.path.abspath(path), "format": "deepmimic", "fps_file": 1.0 / dt,
             "character": os.path.abspath(character_path)}
-    return _finish(name or f"deepmimic_{clip_name}", 1.0 / dt, P, sole, mass, meta, fps, contact_options, tips)
+    return _finish(name or f"deepmimic_{clip_name}", 1.0 / dt, P, sole, mass, meta, fps, contact_options, tips,
+                   floor)

@@ -471,3 +471,54 @@ def test_bvh_points_of_single_frames_match_the_loader():
     assert set(tips) == {"toe.L", "toe.R"}
     with pytest.raises(BvhError, match="mine.bvh: missing joints"):
         bvh_points([j for j in joints if j["name"] != "LeftForeArm"], data[:1], source="mine.bvh")
+
+
+def test_contacts_above_the_stance_level_end_where_the_heel_lifts():
+    # One heel at 30 fps: standing 0.6 cm above the floor for 20 frames, then
+    # lifting 0.35 cm a frame (0.1 m/s, slow enough to count by speed); the
+    # other foot points high in the air.  Measured from the floor, a tolerance
+    # under the stance's 0.6 cm drops the whole stance, and 1.5 cm would end it
+    # where the heel has risen 0.9 cm; measured from the stance, 1.5 cm ends it
+    # where the heel has risen 1.5 cm.
+    from solvers.scenes import detect_ground_contacts
+    sole = {"ankle": 0.075, "toe": 0.02}
+    F = 40
+    pts = np.zeros((F, len(names.POINTS), 3))
+    pts[..., 2] = 1.0
+    z = np.full(F, 0.006)
+    z[20:] = 0.006 + 0.0035 * np.arange(1, F - 19)
+    pts[:, P["ankle.L"], 2] = sole["ankle"] + z
+    loose = detect_ground_contacts(pts, 30.0, sole)["ankle.L"]
+    floor = detect_ground_contacts(pts, 30.0, sole, height_tol_m=0.005)["ankle.L"]
+    stance = detect_ground_contacts(pts, 30.0, sole, height_tol_m=0.015, above_stance=True)["ankle.L"]
+    # the default 5 cm holds the heel while it rises 4.2 cm: 12 frames of lifting
+    assert np.flatnonzero(loose).max() == 20 + 11
+    assert not floor.any()
+    # the stance level is the median gap over the frames within 5 cm and slow:
+    # 0.6 cm (20 standing frames against 12 lifting ones)
+    on = np.flatnonzero(stance)
+    assert on.min() == 0 and on.max() == 20 + 3       # risen 1.4 cm; 1.75 cm at the next frame
+    assert not detect_ground_contacts(pts, 30.0, sole, height_tol_m=0.015, above_stance=True)["toe.L"].any()
+
+
+def test_the_flat_floor_is_where_the_feet_stand_not_under_a_dip():
+    # Both feet flat 0.6 cm above their soles, the left one dipping 1.5 cm for
+    # ten frames (markers slipping): "lowest" puts the floor under the dip,
+    # "flat" where the feet stand.  An unknown floor mode is refused.
+    from solvers.scenes.evaldata import _level_floor
+    sole = {"ankle": 0.075, "toe": 0.02}
+    F = 60
+    pts = np.zeros((F, len(names.POINTS), 3))
+    pts[..., 2] = 1.0
+    for side in ("L", "R"):
+        pts[:, P[f"ankle.{side}"], 2] = sole["ankle"] + 0.006
+        pts[:, P[f"toe.{side}"], 2] = sole["toe"] + 0.006
+    pts[30:40, P["ankle.L"], 2] -= 0.015
+    pts[30:40, P["toe.L"], 2] -= 0.015
+    _, lowest, _ = _level_floor(pts, sole, 30.0)
+    out, flat, _ = _level_floor(pts, sole, 30.0, floor="flat")
+    assert lowest == pytest.approx(-0.009, abs=1e-4)
+    assert flat == pytest.approx(0.006, abs=1e-4)
+    assert out[0, P["toe.R"], 2] == pytest.approx(sole["toe"], abs=1e-4)
+    with pytest.raises(ValueError, match="floor"):
+        _level_floor(pts, sole, 30.0, floor="median")
