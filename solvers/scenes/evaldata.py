@@ -123,26 +123,21 @@ def _level_floor(points, sole, fps, tips=None, floor="lowest"):
     if floor not in FLOORS:
         raise ValueError(f"floor: {floor!r} is not one of {', '.join(FLOORS)}")
     shift = _flat_floor(points, sole, fps) if floor == "flat" else None
-    if shift is not None:
-        out = points.copy()
-        out[..., 2] -= shift
-        if tips is not None:
-            tips = {k: v - np.array([0.0, 0.0, shift]) for k, v in tips.items()}
-        return out, shift, tips
-    levels = []
-    for p in names.FOOT_CONTACT_POINTS:
-        x = points[:, _P[p]]
-        h = sole["ankle" if p.startswith("ankle") else "toe"]
-        speed = np.linalg.norm(np.gradient(x, axis=0), axis=1) * fps
-        slow = speed < 0.2
-        z = x[slow if slow.sum() >= 10 else slice(None), 2] - h
-        levels.append(np.percentile(z, 1.0))
-    lowest = float(min(levels))
+    if shift is None:
+        levels = []
+        for p in names.FOOT_CONTACT_POINTS:
+            x = points[:, _P[p]]
+            h = sole["ankle" if p.startswith("ankle") else "toe"]
+            speed = np.linalg.norm(np.gradient(x, axis=0), axis=1) * fps
+            slow = speed < 0.2
+            z = x[slow if slow.sum() >= 10 else slice(None), 2] - h
+            levels.append(np.percentile(z, 1.0))
+        shift = float(min(levels))
     out = points.copy()
-    out[..., 2] -= lowest
+    out[..., 2] -= shift
     if tips is not None:
-        tips = {k: v - np.array([0.0, 0.0, lowest]) for k, v in tips.items()}
-    return out, lowest, tips
+        tips = {k: v - np.array([0.0, 0.0, shift]) for k, v in tips.items()}
+    return out, shift, tips
 
 
 # detect_ground_contacts(above_stance=True): the frames a foot point's stance
