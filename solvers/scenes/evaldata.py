@@ -69,6 +69,12 @@ def _foot_points(points):
     return {p: points[:, _P[p]] for p in names.FOOT_CONTACT_POINTS}
 
 
+def _flat_foot(ankle_z, toe_z):
+    """Frames (bool (F,)) where a foot is flat: its heel and ball both within 2 cm of their
+    lowest (2nd percentile) heights."""
+    return ((ankle_z < np.percentile(ankle_z, 2) + 0.02) & (toe_z < np.percentile(toe_z, 2) + 0.02))
+
+
 def _estimate_sole_heights(points, height_guess_m):
     """Heel and ball-of-foot heights from flat-foot frames of the clip (Z up, unlevelled).
 
@@ -81,7 +87,7 @@ def _estimate_sole_heights(points, height_guess_m):
     for side in ("L", "R"):
         a = points[:, _P[f"ankle.{side}"], 2]
         t = points[:, _P[f"toe.{side}"], 2]
-        flat = (a < np.percentile(a, 2) + 0.02) & (t < np.percentile(t, 2) + 0.02)
+        flat = _flat_foot(a, t)
         if flat.sum() >= 3:
             diffs.append(np.median(a[flat] - t[flat]))
     if not diffs:
@@ -102,8 +108,7 @@ def _flat_floor(points, sole, fps):
         a = points[:, _P[f"ankle.{side}"]]
         t = points[:, _P[f"toe.{side}"], 2]
         speed = np.linalg.norm(np.gradient(a, axis=0), axis=1) * fps
-        flat = ((a[:, 2] < np.percentile(a[:, 2], 2) + 0.02) & (t < np.percentile(t, 2) + 0.02)
-                & (speed < 0.2))
+        flat = _flat_foot(a[:, 2], t) & (speed < 0.2)
         if flat.sum() >= 2:
             gaps += [np.median(a[flat, 2]) - sole["ankle"], np.median(t[flat]) - sole["toe"]]
     return float(np.mean(gaps)) if gaps else None
