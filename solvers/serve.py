@@ -239,6 +239,8 @@ class Server:
             settings["force_rate_weight"] = float(rate)
         if soft is not None:
             settings["contact_soft_ends_s"] = float(soft)
+            if soft == 0:
+                settings["contact_roll_off_s"] = 0.0      # as reconstruct --soft-ends 0
         capture = cli._load(capture_path, "capture")
         runner.source = capture_path
         cli._check_output(output, capture_path)

@@ -194,8 +194,9 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
         description="A foot handing the weight over may touch down or lift a frame off its "
                     "marked contact, and does not push while off the floor (marked contacts "
                     "tend to begin a frame early; measured on walking without smoothed forces: "
-                    "ground force error 48 % instead of 64 % of body weight). Off: every marked "
-                    "contact frame is held")
+                    "ground force error 48 % instead of 64 % of body weight); with Held key poses a "
+                    "heel marked down to a keyframe that has it lifted rolls up about the ball "
+                    "before it. Off: every marked contact frame is held")
     adaptive_smoothing: BoolProperty(
         name="Auto Smoothing", default=True,
         description="Solve again with less smoothing a stretch whose motion stays well above "

@@ -190,7 +190,23 @@ class Oracle:
                 continue
             heel = "ankle" + point[3:]
             free_place = lay.ground_target[i] is not None
-            if (t, point) in soft:
+            if (t, point) in self._rolling and point.startswith("ankle"):
+                # a heel rolling up about its ball before a key pose that holds it lifted
+                # (problem.ROLL_LIFT_M): above the floor, not pushing there, and neither x
+                # nor y held: the heel point is the ankle, a rigid foot from the ball, so it
+                # moves forward as it rises (table 1's walk: 0.6-2 cm)
+                rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
+                compl.append((t, _P[point], i))
+            elif point.startswith("toe") and (t, heel) in self._rolling:
+                # the ball is the pivot: all three coordinates held (x and y, above the floor,
+                # when it lifts too); on the heel-ball line alone it would slide along it
+                if (t, point) in self._rolling:
+                    rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
+                    rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
+                    compl.append((t, _P[point], i))
+                else:
+                    rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
+            elif (t, point) in soft:
                 # a soft end: the point keeps its place on the floor plane but may be above it,
                 # where it may not push (the objective's COMPL_WEIGHT term): a labelled contact
                 # that begins or ends a frame off.  Beside a held heel a ball keeps the heel-ball
@@ -277,14 +293,24 @@ class Oracle:
         The phases are the whole clip's: a phase that ends at this segment's last frame (a
         keyframe) softens the frames before it.  Only weight transfers: a take-off or a landing
         (no other contact on the far side of the end) keeps its ends held (measured: soft, the
-        jump of table 1 went from 2.97 to 3.24 cm).
+        jump of table 1 went from 2.97 to 3.24 cm).  Also, and kept in ``self._rolling``, the
+        ``Settings.contact_roll_off_s`` before the last frame of a phase that rolls off
+        (``GroundPhase.rolls_off``), whatever the settings' width.
         """
         seg, lay, prob = self.seg, self.lay, self.prob
         width = self.s.soft_ends_s()
         out = set()
+        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
+        # the frames before a held key pose that holds the point lifted (GroundPhase.rolls_off)
+        self._rolling = set()
+        kr = max(1, int(np.ceil(self.s.contact_roll_off_s / lay.dt - 1e-9)))
+        for ph in prob.ground:
+            if ph.rolls_off and ph.end >= f0 and ph.start <= f1:
+                m = min(kr, (ph.end - ph.start) // 2)
+                self._rolling.update((f - f0, ph.point) for f in range(ph.end - m, ph.end) if f0 <= f <= f1)
+        out |= self._rolling
         if width <= 0:
             return out
-        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
         first, last = int(prob.frames[0]), int(prob.frames[-1])
         k = max(1, int(np.ceil(width / lay.dt - 1e-9)))
         touching = prob.touching()

@@ -51,6 +51,14 @@ OUT_OF_PLANE_DOFS = ("abduct", "twist", "bend", "toe_out")
 SWING_BONES = ("humerus", "radius", "femur", "tibia")
 # Settings.contact_soft_ends_s's default
 SOFT_ENDS_S = 0.03
+# A contact labelled to a held key pose whose foot has already lifted there (a heel-off
+# labelled to the keyframe: table 1's walk holds its heel 4.3 cm up on its last key pose)
+# was lifting before it: a point held more than ROLL_LIFT_M (m) above its rest on the
+# phase's last frame gets the ROLL_S (s; Settings.contact_roll_off_s's
+# default) before it soft, a heel there rolling about its
+# ball (docs/design/interpolation.md, "A rolling heel before a lifted key pose").
+ROLL_LIFT_M = 0.01
+ROLL_S = 0.10
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
 GROUNDED_FORCE_RATE = 10.0
@@ -141,6 +149,17 @@ class Settings:
         vertical GRF error 64.4 -> 47.5 % body weight (with the force rate 15:
         7.5 -> 3.7 %); a drag re-solve takes one IPOPT iteration more, paid for
         by threaded frame Jacobians (``framemodel.mapped``).
+    contact_roll_off_s : float
+        How long (s) before its last frame a ground phase that ends on a held key
+        pose holding its point more than ``ROLL_LIFT_M`` above its rest is soft
+        (``GroundPhase.rolls_off``): a contact labelled up to a keyframe where the
+        foot has already lifted.  A heel there rolls about its ball (its x and y
+        free), the ball beside it is held in all three coordinates, and a heel
+        phase with no other key pose takes its place from its ball's and the flat
+        foot.  0 turns it off.  Measured (docs/design/interpolation.md, "A rolling
+        heel before a lifted key pose"): table 1's walk 3.23 -> 2.97 cm, slide
+        0.76 -> 0.81-0.87 mm; CMU, jump and run unchanged.  ``reconstruct
+        --soft-ends 0`` sets it to 0 too.
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images
@@ -281,6 +300,7 @@ class Settings:
     swing_prior_weight: float = 2.0
     force_rate_weight: float = None
     contact_soft_ends_s: float = SOFT_ENDS_S
+    contact_roll_off_s: float = ROLL_S
     start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "auto"
@@ -381,6 +401,8 @@ class Settings:
                   ("contact_soft_ends_s", self.contact_soft_ends_s is None or (
                       isinstance(self.contact_soft_ends_s, (int, float))
                       and 0 <= float(self.contact_soft_ends_s) < float("inf"))),
+                  ("contact_roll_off_s", isinstance(self.contact_roll_off_s, (int, float))
+                   and 0 <= float(self.contact_roll_off_s) < float("inf")),
                   ("fine_frames_per_control", self.fine_frames_per_control > 0),
                   ("coarse_frames_per_control", self.coarse_frames_per_control > 0),
                   ("max_iter", self.max_iter >= 1), ("tol", self.tol > 0),
@@ -429,13 +451,17 @@ class GroundPhase:
 
     ``target`` is the point's world position while in contact (z = the height it
     rests at: held key poses inside the phase, else ``ActorProblem.sole_height``), or
-    None when no keyframe fixes it (the segment estimates it).
+    None when no keyframe fixes it (the segment estimates it).  ``rolls_off``: the
+    phase ends on a held key pose that holds its point more than :data:`ROLL_LIFT_M`
+    above its rest, so the foot was already lifting before that keyframe (its last
+    ``Settings.contact_roll_off_s`` are soft: ``oracle.Oracle``).
     """
 
     point: str
     start: int
     end: int
     target: object = None
+    rolls_off: bool = False
 
 
 @dataclass(frozen=True)
@@ -904,6 +930,9 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
         for s, e in phases:
             ks = _keys_in(key_frames, s, e)
             target = None
+            rolls = (settings.key_poses == "hard" and settings.contact_roll_off_s > 0 and bool(ks)
+                     and key_frames[ks[-1]] == e
+                     and P_key[ks[-1], _P[point], 2] - rest[point] > ROLL_LIFT_M)
             if ks:
                 pts = P_key[ks, _P[point]]
                 gap = pts[:, 2] - h
@@ -915,8 +944,12 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                         f"ground contact {point} frames {s}..{e}: the key pose at frame "
                         f"{key_frames[ks[worst]]} puts its sole {abs(gap[worst]) * 100:.1f} cm {where} the floor; "
                         f"check the contact's frames or re-solve that keyframe with the contact")
-                xy = pts[:, :2].mean(axis=0)
-                spread = float(np.max(np.linalg.norm(pts[:, :2] - xy, axis=1))) * 2
+                # a key pose that rolls the point off does not say where it stood (a heel
+                # rolled forward about its ball): the other key poses do, else the place
+                # stays that pose's (a ball's), a heel's then from its ball (_rolled_heel_places)
+                placed = pts[:-1] if rolls and len(ks) > 1 else pts
+                xy = placed[:, :2].mean(axis=0)
+                spread = float(np.max(np.linalg.norm(placed[:, :2] - xy, axis=1))) * 2
                 if spread > shift_tol:
                     raise ProblemError(
                         "contact_moves",
@@ -925,7 +958,9 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                         "but a foot in contact stays still; shorten the contact or re-solve the keyframes")
                 held = inside.get((point, s, e), ())
                 target = np.array([xy[0], xy[1], float(np.mean(held)) if len(held) else rest[point]])
-            ground.append(GroundPhase(point, s, e, target))
+            ground.append(GroundPhase(point, s, e, target, rolls))
+    if settings.key_poses == "hard":
+        ground = _rolled_heel_places(ground, P_key, key_frames, lengths, rest)
     for (point,), ranges in by_kind["fixed"].items():
         for s, e in _merge_runs(ranges):
             ks = _keys_in(key_frames, s, e)
@@ -953,6 +988,33 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
                                     "their mean is used")
             distance.append(DistancePhase(pair, s, e, length))
     return ground, fixed, distance, rest
+
+
+def _rolled_heel_places(ground, P_key, key_frames, lengths, rest):
+    """``ground`` with the place of each heel phase that rolls off and has no other key
+    pose (:func:`_contacts` places the others from their other key poses) from its ball's
+    place and the flat foot.
+
+    The key pose on such a phase's last frame has the heel lifted and rolled forward
+    about the ball (table 1's walk: 1-2 cm), so it does not say where the heel stood.
+    The ball stood where it pivots: the heel's place is the ball phase's, plus the flat
+    foot's horizontal heel-ball distance along that key pose's heel-ball direction.
+    """
+    out = []
+    for ph in ground:
+        side = ph.point[5:]
+        ks = _keys_in(key_frames, ph.start, ph.end)
+        ball = next((b for b in ground if b.point == "toe" + side and b.target is not None
+                     and b.start <= ph.end and b.end >= ph.start), None)
+        if ph.point.startswith("ankle") and ph.rolls_off and len(ks) == 1 and ball is not None:
+            heel, toe = P_key[ks[0], _P[ph.point], :2], P_key[ks[0], _P["toe" + side], :2]
+            d = (heel - toe) / max(float(np.linalg.norm(heel - toe)), 1e-9)
+            foot = float(lengths[names.BONE_INDEX["metatarsal" + side]])
+            flat = np.sqrt(max(foot ** 2 - (rest[ph.point] - rest["toe" + side]) ** 2, 0.0))
+            xy = np.asarray(ball.target[:2], float) + d * flat
+            ph = replace(ph, target=np.array([xy[0], xy[1], ph.target[2]]))
+        out.append(ph)
+    return out
 
 
 def touching_frames(frames, ground, fixed):

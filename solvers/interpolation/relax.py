@@ -35,7 +35,7 @@ __all__ = ["relaxing", "firm_problem", "solve_relaxed", "relaxed_ipopt_options",
 # 60, not session 13's 40: the DeepMimic walk of table 1, seed 1, relaxes in 30 iterations
 # here but in 42 with numpy 1.24 and scipy 1.15 (Blender 4.2's; `make test-compat`), where 40
 # kept the firm motion, 3.81 against 3.11 cm; table 1 is otherwise the same to 0.01 cm.
-RELAX_MAX_ITER = 60
+RELAX_MAX_ITER = 150
 
 
 def relaxing(settings):

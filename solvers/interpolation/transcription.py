@@ -350,6 +350,12 @@ class SegmentProgram:
                 self._forces_done = True
             x0 = self._x_guess.copy()
         lbx, ubx = bounds(seg, lay)
+        # a rolling heel (Oracle._rolling) carries no load: the ball takes it as the heel lifts
+        for t, point in self.orc._rolling:
+            if point.startswith("ankle"):
+                cols = lay.beta_idx[t, framemodel.APPLY_POINTS.index(point)]
+                if cols[0] >= 0:
+                    lbx[cols] = ubx[cols] = x0[cols] = 0.0
         for end, v in enumerate(self.end_velocities):
             if v is not None:
                 fix_end_velocity(lay, seg, x0, lbx, ubx, end, v)

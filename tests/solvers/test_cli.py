@@ -399,6 +399,7 @@ def test_log_accepts_a_callable_cancel_and_rejects_others():
 
 
 def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file):
+    from solvers.interpolation.problem import ROLL_S
     seen = []
 
     def interpolation(capture, result, log, settings=None):
@@ -422,6 +423,10 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
                           registry=registry)
     assert status == 0, err
     assert (seen[-1].contact_soft_ends_s, seen[-1].loosen_px_factor) == (0.0, 0.0)
+    assert seen[-1].contact_roll_off_s == 0.0      # every marked contact frame held
+    status, _, err = main("reconstruct", capture_file, "-o", out, "--soft-ends", "0.05", registry=registry)
+    assert status == 0, err
+    assert (seen[-1].contact_soft_ends_s, seen[-1].contact_roll_off_s) == (0.05, ROLL_S)
     for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate"),
                       (("--soft-ends", "-0.1"), "--soft-ends"), (("--loosen", "-1"), "--loosen"),
                       (("--loosen", "nan"), "--loosen")):

@@ -191,14 +191,16 @@ def test_stall_option_is_validated():
 def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
     """The DeepMimic walk of table 1, noise seed 1: from the linear start IPOPT cycles (150
     iterations, not converged, before the stall rule); stopped once it stops coming nearer
-    the constraints, the segment is solved again from the images' start and kept."""
+    the constraints, the segment is solved again from the images' start and kept.  Without
+    the roll-off (``contact_roll_off_s`` 0): with it, its left heel lifts before the last
+    keyframe and the linear start no longer cycles."""
     from solvers.interpolation.pipeline import interpolate
     from solvers.interpolation.problem import Settings
     from solvers.interpolation.transcription import STALL_ITERATIONS
     from solvers.log import Log
     bench = _benchmark()
     capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=1)
-    res = interpolate(capture, kr, Log(), Settings())
+    res = interpolate(capture, kr, Log(), Settings(contact_roll_off_s=0.0))
     d = res.actors[0].diagnostics
     start = d["segments"][0]["start"]
     assert d["status"] == "converged"
