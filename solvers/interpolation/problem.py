@@ -1002,11 +1002,14 @@ def _rolled_heel_places(ground, P_key, key_frames, lengths, rest):
     """
     out = []
     for ph in ground:
+        if not (ph.point.startswith("ankle") and ph.rolls_off):
+            out.append(ph)
+            continue
         side = ph.point[5:]
         ks = _keys_in(key_frames, ph.start, ph.end)
         ball = next((b for b in ground if b.point == "toe" + side and b.target is not None
                      and b.start <= ph.end and b.end >= ph.start), None)
-        if ph.point.startswith("ankle") and ph.rolls_off and len(ks) == 1 and ball is not None:
+        if len(ks) == 1 and ball is not None:
             heel, toe = P_key[ks[0], _P[ph.point], :2], P_key[ks[0], _P["toe" + side], :2]
             d = (heel - toe) / max(float(np.linalg.norm(heel - toe)), 1e-9)
             foot = float(lengths[names.BONE_INDEX["metatarsal" + side]])
