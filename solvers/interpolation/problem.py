@@ -59,6 +59,10 @@ SOFT_ENDS_S = 0.03
 # ball (docs/design/interpolation.md, "A rolling heel before a lifted key pose").
 ROLL_LIFT_M = 0.01
 ROLL_S = 0.10
+# A foot point on a held key pose at one of its phase's ends counts for where it rests
+# when it is the foot's pivot there and less than this (m) above its stated sole
+# (_pivot_heights)
+PIVOT_REST_M = 0.01
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
 GROUNDED_FORCE_RATE = 10.0
@@ -862,15 +866,18 @@ def _rest_heights(by_point, sole):
     mean offset from the stated sole of the points of its kind (heel, ball) that do, else
     of all that do (a stated sole too low is mostly a floor too low), so a foot's heel and
     ball stay consistent; with none, the stated sole height.  Key
-    poses on a phase's first or last frame do not count: a foot landing or lifting there
-    is not at rest (the DeepMimic walk's right ball is 2.1 cm up in the first frame of its
-    phase).  Refitted and soft key poses move with the motion, so they hold nothing here
+    poses on a phase's first or last frame do not count as they are: a foot landing or
+    lifting there is not at rest (the DeepMimic walk's right ball is 2.1 cm up in the
+    first frame of its phase); but for a point with no key pose inside its phases,
+    :func:`_contacts` passes its heights where the foot pivots on it at a phase's end
+    (:func:`_pivot_heights`).  Refitted and soft key poses move with the motion, so they hold nothing here
     (:func:`_contacts` passes none): every point then rests at the stated sole height.
 
     Parameters
     ----------
     by_point : dict of str to list of float
-        Heights (m) of each foot point at the held key poses inside its phases.
+        Heights (m) of each foot point at the held key poses inside its phases (or,
+        with none inside, where it pivots at their ends).
     sole : dict
         Stated ``{"ankle": m, "toe": m}``.
 
@@ -889,6 +896,31 @@ def _rest_heights(by_point, sole):
         offsets = ([own[q] - sole[kind[q]] for q in own if kind[q] == k]
                    or [own[q] - sole[kind[q]] for q in own])
         out[p] = float(sole[k] + (np.mean(offsets) if offsets else 0.0))
+    return out
+
+
+def _pivot_heights(point, ends, key_frames, P_key, sole):
+    """Heights (m) of ``point`` at the held key poses on the ``ends`` (first, last frame)
+    of one of its ground phases where it is the foot's pivot: no higher above its stated
+    sole than the foot's other point, and less than :data:`PIVOT_REST_M` above it.
+
+    A key pose on a phase's end often has the foot landing or lifting (the DeepMimic
+    walk's right ball is 2.1 cm up in the first frame of its phase, its left heel 4.3 cm
+    in the last of its), so :func:`_rest_heights` does not take its heights as they are;
+    but the point the foot turns about there (the heel at a heel strike, the ball at a
+    heel-off) is at rest.  Table 1's walk and jump, whose phases hold no key pose inside,
+    stand 0.5-0.7 cm above their stated soles (docs/design/interpolation.md, "Where a
+    foot pivots at a phase's ends").
+    """
+    mate = ("toe" if point.startswith("ankle") else "ankle") + point[point.index("."):]
+    out = []
+    for f in sorted(set(ends)):
+        k = np.flatnonzero(np.asarray(key_frames) == f)
+        if not len(k):
+            continue
+        up = P_key[k[0], _P[point], 2] - sole[_SOLE_KIND[point]]
+        if up <= P_key[k[0], _P[mate], 2] - sole[_SOLE_KIND[mate]] and up < PIVOT_REST_M:
+            out.append(float(P_key[k[0], _P[point], 2]))
     return out
 
 
@@ -911,12 +943,17 @@ def _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warning
     runs = {point: _merge_runs(ranges) for (point,), ranges in by_kind["ground"].items()}
     # the heights of held key poses inside each ground phase (its ends excluded), per phase
     # and per point: where the points rest (_rest_heights)
-    inside, by_point = {}, {}
+    inside, by_point, pivots = {}, {}, {}
     if settings.key_poses == "hard":
         for point, phases in runs.items():
             for s, e in phases:
                 inside[point, s, e] = P_key[_keys_in(key_frames, s + 1, e - 1), _P[point], 2]
                 by_point.setdefault(point, []).extend(inside[point, s, e])
+                pivots.setdefault(point, []).extend(_pivot_heights(point, (s, e), key_frames, P_key, sole))
+        # a point with no key pose inside its phases rests where it pivots at their ends
+        for point, z in pivots.items():
+            if not len(by_point.get(point, ())):
+                by_point[point] = z
     rest = _rest_heights(by_point, sole)
     off = {p: z - sole[_SOLE_KIND[p]] for p, z in rest.items()}
     far = [p for p in names.FOOT_CONTACT_POINTS if abs(off[p]) > REST_WARN_M]

@@ -189,18 +189,18 @@ def test_stall_option_is_validated():
 @pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
                          / "deepmimic" / "humanoid3d_walk.txt").is_file(), reason="evaluation data absent")
 def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
-    """The DeepMimic walk of table 1, noise seed 1: from the linear start IPOPT cycles (150
-    iterations, not converged, before the stall rule); stopped once it stops coming nearer
-    the constraints, the segment is solved again from the images' start and kept.  Without
-    the roll-off (``contact_roll_off_s`` 0): with it, its left heel lifts before the last
-    keyframe and the linear start no longer cycles."""
+    """The DeepMimic walk of table 1, noise seed 3: from the linear start IPOPT cycles;
+    stopped once it stops coming nearer the constraints (45 iterations), the segment is
+    solved again from the images' start and kept.  (Seed 1 cycled until the rolling heel
+    and the rest heights from a foot's pivots, session 19; 150 iterations, not converged,
+    before the stall rule.)"""
     from solvers.interpolation.pipeline import interpolate
     from solvers.interpolation.problem import Settings
     from solvers.interpolation.transcription import STALL_ITERATIONS
     from solvers.log import Log
     bench = _benchmark()
-    capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=1)
-    res = interpolate(capture, kr, Log(), Settings(contact_roll_off_s=0.0))
+    capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=3)
+    res = interpolate(capture, kr, Log(), Settings())
     d = res.actors[0].diagnostics
     start = d["segments"][0]["start"]
     assert d["status"] == "converged"

@@ -119,3 +119,35 @@ def test_the_solved_foot_stays_where_the_key_pose_puts_it(walk):
     assert np.abs(P[:, 2] - true_sole["toe"]).max() < 1e-3, P[:, 2]
     # and it stays put (the old code held it 1.5 cm lower, between key poses that do not)
     assert np.linalg.norm(P[:, :2] - P[:, :2].mean(axis=0), axis=1).max() < 1e-3
+
+
+def test_points_with_no_key_pose_inside_their_phases_rest_where_the_foot_pivots_at_their_ends():
+    from solvers.interpolation import problem as pr
+    _, capture, truth, kr = make_scene("walk", keyframes=2)
+    keys = capture.actors[0].keyframes
+    assert keys == [1, 16]
+    true_sole = dict(kr.actors[0].extra["sole_heights_m"])
+    prob0 = pr.build_problem(capture, kr, "athlete", pr.Settings())
+    assert all(not pr._keys_in(keys, ph.start + 1, ph.end - 1) for ph in prob0.ground)   # none inside
+    low = 0.006
+    prob = pr.build_problem(capture, kr_with_soles(kr, {k: v - low for k, v in true_sole.items()}),
+                            "athlete", pr.Settings())
+    for point in names.FOOT_CONTACT_POINTS:
+        kind = "ankle" if point.startswith("ankle") else "toe"
+        assert prob.sole_height(point) == pytest.approx(true_sole[kind], abs=1e-4), point
+    # the foot's lifted point on a phase's end does not count: at keyframe 1 the left foot
+    # stands on its heel, its ball well up
+    P1 = truth.points[truth.index(1)]
+    assert P1[names.POINT_INDEX["toe.L"], 2] - true_sole["toe"] > 0.03
+    assert pr._pivot_heights("toe.L", (1, 3), keys, P1[None], true_sole) == []
+    assert pr._pivot_heights("ankle.L", (1, 6), keys, P1[None], true_sole) == [
+        pytest.approx(P1[names.POINT_INDEX["ankle.L"], 2])]
+    # nor a pivot further above its stated sole than PIVOT_REST_M: the stated soles stand
+    far = pr.PIVOT_REST_M + 0.005
+    stated = {k: v - far for k, v in true_sole.items()}
+    prob = pr.build_problem(capture, kr_with_soles(kr, stated), "athlete", pr.Settings())
+    assert prob.sole_height("ankle.L") == pytest.approx(stated["ankle"], abs=1e-9)
+    # refitted key poses move with the motion: nothing pivots
+    prob = pr.build_problem(capture, kr_with_soles(kr, {k: v - low for k, v in true_sole.items()}),
+                            "athlete", pr.Settings(key_poses="refit"))
+    assert prob.sole_height("ankle.L") == pytest.approx(true_sole["ankle"] - low, abs=1e-9)
