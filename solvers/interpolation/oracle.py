@@ -117,6 +117,13 @@ class Oracle:
     root_curvature : {"none", "root", "torque", "both"}
         Diagnostic: add the exact curvature of the root rows and/or of the
         torque term (slow; the default Gauss-Newton Hessian leaves it out).
+
+    Attributes
+    ----------
+    rolling : set of (int, str)
+        (segment frame, point) of the frames where a ground contact rolls off before
+        a held key pose that holds it lifted (``GroundPhase.rolls_off``); the
+        transcription bounds a rolling heel's force to 0 there.
     """
 
     def __init__(self, prob, seg, layout, physics=True, root_curvature="none"):
@@ -155,6 +162,7 @@ class Oracle:
         self._jc = None
         self._H = None
         self.root_curvature = root_curvature
+        self.rolling = self._rolling_frames()
         self._contact_rows()
         self._quadratic()
         self._patterns()
@@ -183,24 +191,24 @@ class Oracle:
         # converges (21 iterations from the propagated start; an earlier measurement, before
         # that start, did not converge in 150).
         pinned = set()
-        soft = self._soft_end_frames()
+        soft = self._soft_end_frames() | self.rolling
         compl = []
         for (t, point), i in sorted(active.items()):
             if not lo_t <= t <= hi_t:
                 continue
             heel = "ankle" + point[3:]
             free_place = lay.ground_target[i] is not None
-            if (t, point) in self._rolling and point.startswith("ankle"):
+            if (t, point) in self.rolling and point.startswith("ankle"):
                 # a heel rolling up about its ball before a key pose that holds it lifted
                 # (problem.ROLL_LIFT_M): above the floor, not pushing there, and neither x
                 # nor y held: the heel point is the ankle, a rigid foot from the ball, so it
                 # moves forward as it rises (table 1's walk: 0.6-2 cm)
                 rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
                 compl.append((t, _P[point], i))
-            elif point.startswith("toe") and (t, heel) in self._rolling:
+            elif point.startswith("toe") and (t, heel) in self.rolling:
                 # the ball is the pivot: all three coordinates held (x and y, above the floor,
                 # when it lifts too); on the heel-ball line alone it would slide along it
-                if (t, point) in self._rolling:
+                if (t, point) in self.rolling:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
                     rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
                     compl.append((t, _P[point], i))
@@ -286,6 +294,20 @@ class Oracle:
             return float(ph.target[2])
         return self.prob.sole_height(ph.point)
 
+    def _rolling_frames(self):
+        """(t, point) of the ``Settings.contact_roll_off_s`` before the last frame of each
+        ground phase that rolls off (``GroundPhase.rolls_off``: it ends on a held key pose
+        that holds its point lifted), at least one frame of the phase held."""
+        seg, lay = self.seg, self.lay
+        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
+        k = max(1, int(np.ceil(self.s.contact_roll_off_s / lay.dt - 1e-9)))
+        out = set()
+        for ph in self.prob.ground:
+            if ph.rolls_off and ph.end >= f0 and ph.start <= f1:
+                m = min(k, (ph.end - ph.start) // 2)
+                out.update((f - f0, ph.point) for f in range(ph.end - m, ph.end) if f0 <= f <= f1)
+        return out
+
     def _soft_end_frames(self):
         """(t, point) of the first and last frames of ground phases, ``Settings.soft_ends_s()``
         long (at least one frame of the phase stays held).
@@ -293,24 +315,14 @@ class Oracle:
         The phases are the whole clip's: a phase that ends at this segment's last frame (a
         keyframe) softens the frames before it.  Only weight transfers: a take-off or a landing
         (no other contact on the far side of the end) keeps its ends held (measured: soft, the
-        jump of table 1 went from 2.97 to 3.24 cm).  Also, and kept in ``self._rolling``, the
-        ``Settings.contact_roll_off_s`` before the last frame of a phase that rolls off
-        (``GroundPhase.rolls_off``), whatever the settings' width.
+        jump of table 1 went from 2.97 to 3.24 cm).
         """
         seg, lay, prob = self.seg, self.lay, self.prob
         width = self.s.soft_ends_s()
         out = set()
-        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
-        # the frames before a held key pose that holds the point lifted (GroundPhase.rolls_off)
-        self._rolling = set()
-        kr = max(1, int(np.ceil(self.s.contact_roll_off_s / lay.dt - 1e-9)))
-        for ph in prob.ground:
-            if ph.rolls_off and ph.end >= f0 and ph.start <= f1:
-                m = min(kr, (ph.end - ph.start) // 2)
-                self._rolling.update((f - f0, ph.point) for f in range(ph.end - m, ph.end) if f0 <= f <= f1)
-        out |= self._rolling
         if width <= 0:
             return out
+        f0, f1 = int(seg.frames[0]), int(seg.frames[-1])
         first, last = int(prob.frames[0]), int(prob.frames[-1])
         k = max(1, int(np.ceil(width / lay.dt - 1e-9)))
         touching = prob.touching()

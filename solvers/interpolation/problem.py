@@ -870,8 +870,9 @@ def _rest_heights(by_point, sole):
     lifting there is not at rest (the DeepMimic walk's right ball is 2.1 cm up in the
     first frame of its phase); but for a point with no key pose inside its phases,
     :func:`_contacts` passes its heights where the foot pivots on it at a phase's end
-    (:func:`_pivot_heights`).  Refitted and soft key poses move with the motion, so they hold nothing here
-    (:func:`_contacts` passes none): every point then rests at the stated sole height.
+    (:func:`_pivot_heights`).  Refitted and soft key poses move with the motion, so they
+    hold nothing here (:func:`_contacts` passes none): every point then rests at the
+    stated sole height.
 
     Parameters
     ----------
@@ -914,13 +915,10 @@ def _pivot_heights(point, ends, key_frames, P_key, sole):
     """
     mate = ("toe" if point.startswith("ankle") else "ankle") + point[point.index("."):]
     out = []
-    for f in sorted(set(ends)):
-        k = np.flatnonzero(np.asarray(key_frames) == f)
-        if not len(k):
-            continue
-        up = P_key[k[0], _P[point], 2] - sole[_SOLE_KIND[point]]
-        if up <= P_key[k[0], _P[mate], 2] - sole[_SOLE_KIND[mate]] and up < PIVOT_REST_M:
-            out.append(float(P_key[k[0], _P[point], 2]))
+    for k in sorted({i for f in ends for i in _keys_in(key_frames, f, f)}):
+        up = P_key[k, _P[point], 2] - sole[_SOLE_KIND[point]]
+        if up <= P_key[k, _P[mate], 2] - sole[_SOLE_KIND[mate]] and up < PIVOT_REST_M:
+            out.append(float(P_key[k, _P[point], 2]))
     return out
 
 

@@ -350,8 +350,8 @@ class SegmentProgram:
                 self._forces_done = True
             x0 = self._x_guess.copy()
         lbx, ubx = bounds(seg, lay)
-        # a rolling heel (Oracle._rolling) carries no load: the ball takes it as the heel lifts
-        for t, point in self.orc._rolling:
+        # a rolling heel (Oracle.rolling) carries no load: the ball takes it as the heel lifts
+        for t, point in self.orc.rolling:
             if point.startswith("ankle"):
                 cols = lay.beta_idx[t, framemodel.APPLY_POINTS.index(point)]
                 if cols[0] >= 0:
