@@ -909,9 +909,10 @@ def _pivot_heights(point, ends, key_frames, P_key, sole):
     walk's right ball is 2.1 cm up in the first frame of its phase, its left heel 4.3 cm
     in the last of its), so :func:`_rest_heights` does not take its heights as they are;
     but the point the foot turns about there (the heel at a heel strike, the ball at a
-    heel-off) is at rest.  Table 1's walk and jump, whose phases hold no key pose inside,
-    stand 0.5-0.7 cm above their stated soles (docs/design/interpolation.md, "Where a
-    foot pivots at a phase's ends").
+    heel-off) is at rest.  Table 1's walk and jump hold no key pose inside their phases,
+    and their recordings stand above the stated soles (the walk's heels and balls 0.5-0.75
+    cm, the jump's 0.3-2.7 cm; docs/design/interpolation.md, "Where a foot pivots at a
+    phase's ends").
     """
     mate = ("toe" if point.startswith("ankle") else "ankle") + point[point.index("."):]
     out = []
