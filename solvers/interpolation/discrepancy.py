@@ -13,7 +13,8 @@ weight so that the residual matches the noise).
 weight divided by ``LOOSEN_DIVISOR``, warm from its solution (the re-solve's
 IPOPT options, ``resolve.WARM_IPOPT``: 10-12 iterations, the same optimum as from
 the images' start within 0.01 cm), and keeps it when it converged and
-reprojects at most ``MIN_GAIN`` as far.  One step: a second one (/ 25) brought
+reprojects at most ``MIN_GAIN`` as far; a segment already solved at that weight or
+lighter (the relaxed pass's, ``relax.py``) is left as it is.  One step: a second one (/ 25) brought
 the run 5.89 -> 5.32 cm but its contact slide 0.95 -> 1.24 mm (target 1).  The
 weight a segment was solved with is kept in its ``stats["accel_weight"]`` (the
 result's ``diagnostics.segments[*].accel_weight``), so that a re-solve of it
@@ -26,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-__all__ = ["loosen_over_smoothed", "segment_accel_weights", "LOOSEN_DIVISOR", "MIN_GAIN"]
+__all__ = ["loosen_over_smoothed", "segment_accel_weights", "weight_within", "LOOSEN_DIVISOR", "MIN_GAIN"]
 
 LOOSEN_DIVISOR = 5.0      # measured on the run: 3 -> 6.36 cm, 5 -> 5.89, 10 -> 5.49 (slide 1.07 mm)
 MIN_GAIN = 0.9            # a loosened solution must reproject at most 0.9 x as far
@@ -70,6 +71,8 @@ def loosen_over_smoothed(prob, solutions, log, physics=True):
     for i, sol in enumerate(solutions):
         if sol.status != "converged" or prob.segment_frames(i) != (int(sol.frames[0]), int(sol.frames[-1])):
             continue
+        if float(sol.stats.get("accel_weight", s.accel_weight)) <= w:
+            continue          # already as light (the relaxed pass's weight, relax.py)
         px = _reprojection_px(prob, sol)
         if px <= limit:
             continue
@@ -99,7 +102,8 @@ def loosen_over_smoothed(prob, solutions, log, physics=True):
 
 
 def segment_accel_weights(segments, default):
-    """``{(first, last): accel_weight}`` of a result's ``diagnostics["segments"]`` that were loosened."""
+    """``{(first, last): accel_weight}`` of a result's ``diagnostics["segments"]`` solved at
+    another weight than ``default`` (loosened, or relaxed: ``relax.py``)."""
     out = {}
     for d in segments or ():
         if not isinstance(d, dict):
@@ -109,3 +113,13 @@ def segment_accel_weights(segments, default):
         if number and np.isfinite(w) and w > 0 and w != default and isinstance(fr, list) and len(fr) == 2:
             out[(int(fr[0]), int(fr[1]))] = float(w)
     return out
+
+
+def weight_within(weights, frames):
+    """The weight of ``weights`` (as :func:`segment_accel_weights`) for the segment ``frames``
+    ``(first, last)``: its own, else that of a previous segment holding it (split by a new
+    keyframe: its halves start in the same basin), else None."""
+    if frames in weights:
+        return weights[frames]
+    a, b = frames
+    return next((w for (lo, hi), w in weights.items() if lo <= a and b <= hi), None)

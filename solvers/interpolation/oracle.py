@@ -446,17 +446,19 @@ class Oracle:
         H.eliminate_zeros()
         self.H_const = H.tocoo()
 
-    def reweight_prior(self, settings):
+    def reweight(self, settings):
         """Pull to the key poses' interpolation with ``settings``' weights (``prior_weights``)
-        from now on: the value, gradient and constant Hessian.  False, and nothing changed,
-        when the constant Hessian's pattern would change (a weight of zero)."""
-        old = self.H_const, self.w_prior, self.s
+        and smooth with its ``accel_weight`` from now on: the value, gradient and constant
+        Hessian.  False, and nothing changed, when the constant Hessian's pattern would
+        change (a weight of zero)."""
+        old = self.H_const, self.w_prior, self.w_acc, self.s
         self.w_prior = prior_weights(settings)
+        self.w_acc = settings.accel_weight * self.lay.dt ** 4
         self._quadratic()
         H = self.H_const
         if not (H.nnz == old[0].nnz and np.array_equal(H.row, old[0].row)
                 and np.array_equal(H.col, old[0].col)):
-            self.H_const, self.w_prior, self.s = old
+            self.H_const, self.w_prior, self.w_acc, self.s = old
             return False
         self.s = settings
         self.hc_val = H.data[H.row <= H.col]

@@ -375,7 +375,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "contact_violation_m": float(sol.stats["contact_violation_m"]),
                           # decided per actor when not given (Settings.for_flights)
                           "force_rate_weight": float(s.force_rate_weight)})
-        if "accel_weight" in sol.stats:   # loosened (discrepancy.py): the weight it was solved with
+        if "accel_weight" in sol.stats:   # loosened or relaxed: the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not
             seg_diags[-1]["loosened"] = sol.stats["loosened"]

@@ -113,6 +113,21 @@ class Settings:
         then reproject far above the noise or do not converge (measured: the run
         14.6 -> 8.1 cm, the others unchanged); ``propagated`` always from those
         fits; ``linear`` never.
+    relaxed_accel_factor : float
+        The relaxed pass (``relax.py``, after the firm one from a cold start)
+        multiplies ``accel_weight`` by this (0 < factor <= 1), and every later
+        solve of that segment from its solution uses the weight it was solved
+        with (``diagnostics.segments[*].accel_weight``); the loosening then
+        leaves it alone where it is as light already.  1 (the default): the
+        relaxed pass frees the swing only.  Measured with 0.2 on the actors
+        that fly (``benchmarks/interpolation.py --quick --no-speed --set
+        relaxed_accel_factor=0.2 --motions cmu,jump,run``, true key poses,
+        noise seeds 0-2; docs/design/interpolation.md, "A lighter acceleration
+        weight in the relaxed pass"): CMU 2.43 -> 2.15 cm, jump 2.25 -> 2.10,
+        run 5.29 -> 5.28, but the speed benchmark's 20-frame segment 0.64 ->
+        0.92 s (3 -> 10 relaxed iterations), and with the keyframe stage's key
+        poses (refitted) nothing gained; on the grounded walk (weight 100) it
+        moved the seeds both ways (2.86 -> 3.03 cm).
     force_rate_weight : float or None
         Weight (s) on the integral over time of the squared rate of change of
         the total contact force (units of ``m g`` per s; the sum over frames
@@ -302,6 +317,7 @@ class Settings:
     prior_weight: float = 10.0
     out_of_plane_prior_weight: float = 100.0
     swing_prior_weight: float = 2.0
+    relaxed_accel_factor: float = 1.0
     force_rate_weight: float = None
     contact_soft_ends_s: float = SOFT_ENDS_S
     contact_roll_off_s: float = ROLL_S
@@ -395,6 +411,8 @@ class Settings:
                   ("force_weight", self.force_weight >= 0),
                   ("prior_weight", self.prior_weight >= 0),
                   ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
+                  ("relaxed_accel_factor", isinstance(self.relaxed_accel_factor, (int, float))
+                   and 0 < float(self.relaxed_accel_factor) <= 1),
                   ("swing_prior_weight", self.swing_prior_weight is None or (
                       isinstance(self.swing_prior_weight, (int, float))
                       and 0 <= float(self.swing_prior_weight) < float("inf"))),
@@ -1201,6 +1219,12 @@ def firm_settings(settings):
     """``settings`` with the limbs' swing pulled as firmly as the other dofs
     (``swing_prior_weight`` None): the pass that finds the basin (``relax.py``)."""
     return replace(settings, swing_prior_weight=None)
+
+
+def relaxed_accel_weight(settings):
+    """The acceleration weight of the relaxed pass (``relax.py``): ``accel_weight`` x
+    ``relaxed_accel_factor``."""
+    return float(settings.accel_weight) * float(settings.relaxed_accel_factor)
 
 
 def dof_groups():

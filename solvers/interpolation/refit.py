@@ -271,9 +271,13 @@ def first_pass_settings(settings):
     sent the DeepMimic walk of seed 1 to a wrong basin (10.4 cm, ``contact_off_floor``);
     in step 3 only, every motion and seed came out as good or better.  The limbs' swing
     is pulled firmly (``problem.firm_settings``): step 3, warm from here, relaxes it
-    (``relax.py``).
+    (``relax.py``).  The acceleration weight stays firm in both steps, whatever
+    ``relaxed_accel_factor`` says: measured with the keyframe stage's key poses (table 1,
+    seed 0) and the factor 0.2 on the actors that fly, step 3 at the relaxed weight gave
+    CMU 4.89 -> 4.94 cm, the jump 6.84 -> 6.79, the run and the walk the same.
     """
     return replace(firm_settings(settings), continuity="position", contact_soft_ends_s=0.0,
+                   relaxed_accel_factor=1.0,
                    max_iter=min(settings.max_iter, FIRST_PASS_MAX_ITER),
                    objective_tol=FIRST_PASS_OBJECTIVE_TOL)
 

@@ -38,7 +38,7 @@ from ..formats.result import CONVERGED
 from ..log import Cancelled
 from ..skeleton import DOF_LOWER, DOF_NAMES, DOF_UPPER, N_DOFS, forward_kinematics
 from . import framemodel
-from .discrepancy import segment_accel_weights
+from .discrepancy import segment_accel_weights, weight_within
 from .layout import Layout, initial_guess
 from .problem import SOURCES, ProblemError, Settings, build_problem, clip_phases
 
@@ -465,9 +465,9 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
         s = np.arange(seg.n)
         q_prev += np.stack([np.interp(s, kf, delta[:, d]) for d in range(N_DOFS)], axis=1)
         starts.append(warm_start_vector(sub, seg, q_prev, prev.contact_forces))
-    # a segment the previous solve loosened (discrepancy.py) keeps its weight
+    # a segment the previous solve loosened or relaxed (discrepancy.py, relax.py) keeps its weight
     loosened = segment_accel_weights(prev.diagnostics.get("segments"), sub.settings.accel_weight)
-    weights = [loosened.get(sub.segment_frames(j)) for j in range(n_seg)]
+    weights = [weight_within(loosened, sub.segment_frames(j)) for j in range(n_seg)]
     solutions = _solve_all(sub, starts, physics, log, weights)
     t_solve = time.perf_counter() - t0 - t_keys - t_build
     report = resimulate(sub, solutions)

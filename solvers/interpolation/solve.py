@@ -60,18 +60,26 @@ def _cancelled():
     return _CANCEL is not None and _CANCEL.is_set()
 
 
-def _work(prob, index, physics, q_init, x_init=None, ends=(None, None), ipopt_options=None, cancel=None):
+def _work(prob, index, physics, q_init, x_init=None, ends=(None, None), ipopt_options=None,
+          accel_weight=None, cancel=None):
     """One job of ``_run``: segment ``index`` (in a worker, ``cancel`` is the pool's event).
 
     From a cold start the swing is pulled firmly first, then lightly (``relax.py``); from a
-    previous solution (``x_init``) the light pull applies at once.
+    previous solution (``x_init``) the light pull applies at once, with ``accel_weight``
+    (the weight that solution was solved with; None: the settings') recorded in the
+    solution's ``stats``.
     """
     cancel = cancel or _cancelled
     if x_init is None:
         return solve_relaxed(prob, prob.segment(index), q_init=q_init, cancel=cancel, physics=physics,
                              end_velocities=ends, ipopt_options=ipopt_options)
-    return solve_segment(prob, prob.segment(index), q_init=q_init, cancel=cancel,
-                         physics=physics, x_init=x_init, end_velocities=ends, ipopt_options=ipopt_options)
+    if accel_weight is not None:
+        prob = replace(prob, settings=replace(prob.settings, accel_weight=float(accel_weight)))
+    sol = solve_segment(prob, prob.segment(index), q_init=q_init, cancel=cancel,
+                        physics=physics, x_init=x_init, end_velocities=ends, ipopt_options=ipopt_options)
+    if accel_weight is not None:
+        sol.stats["accel_weight"] = float(accel_weight)
+    return sol
 
 
 def _warm_functions(prob):
@@ -165,7 +173,8 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     jobs = []
     for i in range(n):
         ends = (v_keys[i - 1] if i > 0 else None, v_keys[i] if i < n - 1 else None)
-        jobs.append((i, (physics, None, first[i].x, ends, dict(WARM_IPOPT))))
+        weight = first[i].stats.get("accel_weight")      # a relaxed pass's lighter one, if any
+        jobs.append((i, (physics, None, first[i].x, ends, dict(WARM_IPOPT), weight)))
     final = _run(prob, jobs, workers, log.sub(0.6, 1.0), " (continuity)")
     for a, b in zip(first, final):
         b.stats["pass1"] = {"iterations": a.iterations, "seconds": round(a.seconds, 3),

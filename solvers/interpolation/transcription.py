@@ -327,15 +327,17 @@ class SegmentProgram:
 
     def reweight(self, settings):
         """Solve next with ``settings``, which may differ from the program's in the pull
-        on the key poses' interpolation alone (``prior_weight``, ``swing_prior_weight``,
-        ``out_of_plane_prior_weight``).  False (and the program unchanged) when the new
+        on the key poses' interpolation (``prior_weight``, ``swing_prior_weight``,
+        ``out_of_plane_prior_weight``) and the acceleration weight (``accel_weight``,
+        ``relaxed_accel_factor``) alone.  False (and the program unchanged) when the new
         weights would change the Hessian's pattern (a weight of zero): build a new
         program then."""
         from dataclasses import replace
-        keep = ("prior_weight", "swing_prior_weight", "out_of_plane_prior_weight")
+        keep = ("prior_weight", "swing_prior_weight", "out_of_plane_prior_weight", "accel_weight",
+                "relaxed_accel_factor")
         if replace(settings, **{k: getattr(self.prob.settings, k) for k in keep}) != self.prob.settings:
-            raise ValueError("reweight: only the prior weights may change")
-        if not self.orc.reweight_prior(settings):
+            raise ValueError("reweight: only the prior and acceleration weights may change")
+        if not self.orc.reweight(settings):
             return False
         self.prob = replace(self.prob, settings=settings)
         return True
@@ -499,7 +501,10 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
     s = prob.settings
     c = orc.evaluate(x)
     n = seg.n
-    Q = c["Q"]
+    # copies: the oracle's arrays are its cache, which the program's next solve overwrites
+    # (a relaxed pass that fails returns the firm solution: its torques and root rows were the
+    # relaxed pass's last iterate's, up to 120 N m and 1 % of body weight off on CMU 01_01)
+    Q = np.array(c["Q"], copy=True)
     forces = np.zeros((n, framemodel.N_APPLY, 3))
     D = framemodel.friction_basis(s.mu)
     for t in range(n):
@@ -541,8 +546,9 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
                    "its contacts")
     targets = orc.targets(x)
     return SegmentSolution(
-        x=x, q=Q[0], qd=Q[1], qdd=Q[2], u=c["u"], forces=forces, fixed_forces=fixed_forces,
-        root=c["root"], targets=targets, status=status, message=message, ipopt_status=ipopt_status,
+        x=x, q=Q[0], qd=Q[1], qdd=Q[2], u=np.array(c["u"], copy=True), forces=forces,
+        fixed_forces=fixed_forces, root=np.array(c["root"], copy=True), targets=targets,
+        status=status, message=message, ipopt_status=ipopt_status,
         iterations=int(stats.get("iter_count", iterations)), seconds=time.perf_counter() - t_start,
         stats={"setup_s": t_setup, "n_eval": dict(orc.n_eval), "t_eval": dict(orc.t_eval),
                "nx": lay.nx, "ng": orc.ng, "root_violation": root_viol,

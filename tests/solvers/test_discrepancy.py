@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from solvers.interpolation import problem as pr
-from solvers.interpolation.discrepancy import LOOSEN_DIVISOR, segment_accel_weights
+from solvers.interpolation.discrepancy import LOOSEN_DIVISOR, segment_accel_weights, weight_within
 from solvers.interpolation.pipeline import interpolate
 from solvers.log import Log
 from solvers.skeleton import forward_kinematics
@@ -84,3 +84,12 @@ def test_segment_accel_weights_reads_only_loosened_segments():
             {"frames": [44, 48], "accel_weight": -1.0}, "not a segment"]
     assert segment_accel_weights(segs, 3000.0) == {(13, 25): 600.0}
     assert segment_accel_weights(None, 3000.0) == {}
+
+
+def test_a_segment_split_by_a_new_keyframe_keeps_the_weight_of_the_one_it_was_part_of():
+    weights = {(13, 25): 600.0, (25, 37): 120.0}
+    assert weight_within(weights, (13, 25)) == 600.0
+    assert weight_within(weights, (13, 19)) == weight_within(weights, (19, 25)) == 600.0
+    assert weight_within(weights, (31, 37)) == 120.0
+    assert weight_within(weights, (19, 31)) is None          # across two: the settings' own
+    assert weight_within(weights, (1, 13)) is None

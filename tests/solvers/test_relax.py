@@ -5,6 +5,8 @@ says the limbs do not swing, and the firm pull holds them back where the images 
 swing along the viewing rays.  Relaxed, the swing comes back.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -56,6 +58,23 @@ def test_relaxing_needs_the_images_and_a_lighter_pull():
     assert not relax.relaxing(pr.Settings(swing_prior_weight=None))
     assert not relax.relaxing(pr.Settings(swing_prior_weight=10.0, prior_weight=10.0))
     assert not relax.relaxing(pr.Settings(image_weight=0.0))
+    # or a lighter acceleration weight alone (once the weight is decided)
+    smoother = pr.Settings(swing_prior_weight=None, relaxed_accel_factor=0.2).for_flights([(10, 20)])
+    assert relax.relaxing(smoother)
+    assert not relax.relaxing(pr.Settings(swing_prior_weight=None).for_flights([(10, 20)]))
+    assert not relax.relaxing(replace(smoother, image_weight=0.0))
+
+
+def test_the_relaxed_acceleration_factor_scales_the_relaxed_pass_once_and_is_validated():
+    s = pr.Settings(relaxed_accel_factor=0.2).for_flights([(3, 9)])
+    light = relax.relaxed_settings(s)
+    assert light.accel_weight == pytest.approx(0.2 * pr.ACCEL_WEIGHT)
+    assert light.relaxed_accel_factor == 1.0           # relaxed once, not again
+    assert relax.relaxed_settings(light) == light
+    assert relax.relaxed_settings(pr.Settings().for_flights([])) == pr.Settings().for_flights([])
+    for bad in (0.0, -0.2, 1.5, float("nan"), "0.2", None):
+        with pytest.raises(ValueError, match="relaxed_accel_factor"):
+            pr.Settings(relaxed_accel_factor=bad).validate()
 
 
 def test_the_relaxed_swing_comes_nearer_the_walk(walk):
@@ -82,6 +101,11 @@ def test_a_relaxed_pass_that_does_not_converge_keeps_the_firm_motion(walk, monke
     for d in a.diagnostics["segments"]:
         assert not d["relaxed"]["kept"] and d["relaxed"]["status"] == "not_converged"
     assert np.allclose(a.dof_values, firm.dof_values, atol=1e-9)
+    # and the firm motion's own torques and root residual, not the relaxed pass's last
+    # iterate's (the program's arrays are reused by its next solve)
+    assert np.allclose(a.torque_values, firm.torque_values, atol=1e-6)
+    for key in ("root_residual_force_N_max", "root_residual_torque_Nm_max"):
+        assert a.diagnostics[key] == pytest.approx(firm.diagnostics[key], abs=1e-9)
     assert any("firm pull's motion is kept" in t and "frames 1.." in t for _, t in log.messages)
 
 
@@ -89,7 +113,6 @@ def test_a_reweighted_program_solves_as_one_built_with_the_light_pull(walk):
     """The relaxed pass reuses the firm pass's program (``SegmentProgram.reweight``): from
     the same start it must reach what a program built with the light pull reaches, so the
     prior's value, gradient and constant Hessian all moved with the weights."""
-    from dataclasses import replace
     from solvers.interpolation.transcription import SegmentProgram
     capture, truth, kr, _ = walk
     prob = pr.build_problem(capture, kr, capture.actors[0].name)
@@ -104,11 +127,52 @@ def test_a_reweighted_program_solves_as_one_built_with_the_light_pull(walk):
     assert again.stats["objective"] == pytest.approx(fresh.stats["objective"], rel=1e-9)
     assert np.allclose(again.q, fresh.q, atol=1e-7)
     assert not np.allclose(again.q, firm.q, atol=1e-4)       # the lighter pull moved the swing
-    # only the pull may change; a weight of zero changes the Hessian's pattern: a new program
-    with pytest.raises(ValueError, match="prior weights"):
+    # the acceleration weight too (the relaxed pass of a flying actor): as if built with it
+    smooth = replace(prob.settings, accel_weight=0.2 * prob.settings.accel_weight)
+    fresh = SegmentProgram(replace(prob, settings=smooth), seg).solve(
+        x_init=firm.x, ipopt_options=relax.relaxed_ipopt_options())
+    assert program.reweight(smooth)
+    again = program.solve(x_init=firm.x, ipopt_options=relax.relaxed_ipopt_options())
+    assert again.iterations == fresh.iterations
+    assert again.stats["objective"] == pytest.approx(fresh.stats["objective"], rel=1e-9)
+    assert np.allclose(again.q, fresh.q, atol=1e-7)
+    # only the pull and the smoothing may change; a weight of zero changes the Hessian's
+    # pattern: a new program
+    with pytest.raises(ValueError, match="prior and acceleration weights"):
         program.reweight(replace(prob.settings, torque_weight=2.0 * prob.settings.torque_weight))
     flat = replace(relax.firm_problem(prob).settings, accel_weight=0.0)
     bare = SegmentProgram(replace(prob, settings=flat), seg)
     before = bare.orc.w_prior.copy()
     assert not bare.reweight(replace(flat, swing_prior_weight=0.0))
     assert np.array_equal(bare.orc.w_prior, before) and bare.prob.settings == flat
+
+
+@pytest.fixture(scope="module")
+def jump():
+    doc, capture, truth, kr = make_scene("jump")
+    out = {}
+    for factor in (1.0, 0.2):
+        out[factor] = interpolate(capture, kr, Log(), pr.Settings(relaxed_accel_factor=factor)).actors[0]
+    return truth, out
+
+
+def test_a_flying_actor_is_smoothed_less_once_its_basin_is_found(jump):
+    truth, out = jump
+    firm, light = out[1.0], out[0.2]
+    assert firm.diagnostics["status"] == light.diagnostics["status"] == "converged"
+    w = 0.2 * pr.ACCEL_WEIGHT
+    assert not any("accel_weight" in d for d in firm.diagnostics["segments"] if "loosened" not in d)
+    relaxed = [d for d in light.diagnostics["segments"] if d["relaxed"]["kept"]]
+    assert relaxed
+    for d in relaxed:
+        # the weight it was solved with, for a re-solve; not loosened again (as light already)
+        assert d["accel_weight"] == d["relaxed"]["accel_weight"] == pytest.approx(w)
+        assert "loosened" not in d
+    assert _error_cm(light, truth) < _error_cm(firm, truth)
+
+
+def test_by_default_the_relaxed_pass_keeps_the_acceleration_weight(walk):
+    _, _, _, out = walk
+    light, _ = out[pr.Settings().swing_prior_weight]
+    for d in light.diagnostics["segments"]:
+        assert d["relaxed"]["kept"] and "accel_weight" not in d and "accel_weight" not in d["relaxed"]
