@@ -164,20 +164,3 @@ def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocit
     light.seconds += firm.seconds + sum(t for _, t in failed)
     light.iterations += firm.iterations + sum(n["iterations"] for n, _ in failed)
     return light
-    note = {"kept": light.status == "converged", "status": light.status,
-            "ipopt_status": light.ipopt_status, "iterations": int(light.iterations),
-            "seconds": round(float(light.seconds), 3)}
-    if light.status != "converged":
-        firm.stats["relaxed"] = note
-        firm.seconds += light.seconds
-        return firm
-    for key, value in firm.stats.items():
-        light.stats.setdefault(key, value)
-    w = light_prob.settings.accel_weight
-    if w != prob.settings.accel_weight:
-        light.stats["accel_weight"] = float(w)
-        note["accel_weight"] = float(w)
-    light.stats["relaxed"] = note
-    light.seconds += firm.seconds
-    light.iterations += firm.iterations
-    return light
