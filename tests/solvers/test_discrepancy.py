@@ -14,7 +14,7 @@ from solvers.interpolation.pipeline import interpolate
 from solvers.log import Log
 from solvers.skeleton import forward_kinematics
 
-from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
+from test_interpolation import make_scene, with_keyframe  # noqa: E402  (tests/solvers is on sys.path)
 
 
 @pytest.fixture(scope="module")
@@ -72,21 +72,14 @@ def test_a_re_solve_keeps_the_loosened_weight(jump15):
 
 
 def test_a_new_keyframe_inside_a_loosened_segment_keeps_its_weight_on_both_sides(jump15):
-    import copy
     doc, _, _, _, out = jump15
     from solvers.formats import parse_capture
     previous = out[pr.Settings().loosen_px_factor][0]
     seg = next(d for d in previous.actors[0].diagnostics["segments"] if "accel_weight" in d)
     a, b = seg["frames"]
     frame = (a + b) // 2
-    two = copy.deepcopy(doc)
-    actor = two["actors"][0]
-    actor["keyframes"] = sorted(actor["keyframes"] + [frame])
-    for o in actor["observations"]:
-        if o["frame"] == frame:
-            o["source"] = "key"
-    again = interpolate(parse_capture(two), None, Log(), pr.Settings(), warm_start=previous,
-                        frames=(frame, frame))
+    again = interpolate(parse_capture(with_keyframe(doc, frame)), None, Log(), pr.Settings(),
+                        warm_start=previous, frames=(frame, frame))
     assert again.actors[0].diagnostics["status"] == "converged"
     segs = {tuple(d["frames"]): d for d in again.actors[0].diagnostics["segments"]}
     assert segs[(a, frame)]["accel_weight"] == segs[(frame, b)]["accel_weight"] == seg["accel_weight"]

@@ -37,6 +37,19 @@ def make_scene(motion="jump", keyframes=4, fps=15.0, noise=1.0, seed=0):
     return doc, capture, truth, keyframe_result_from_truth(capture, truth)
 
 
+def with_keyframe(doc, frame):
+    """A copy of the capture document ``doc`` with ``frame`` a keyframe of its first actor
+    (a secondary keyframe: that frame's observations become key annotations)."""
+    import copy
+    doc = copy.deepcopy(doc)
+    actor = doc["actors"][0]
+    actor["keyframes"] = sorted(actor["keyframes"] + [frame])
+    for o in actor["observations"]:
+        if o["frame"] == frame:
+            o["source"] = "key"
+    return doc
+
+
 def solve(capture, keyframes, **settings):
     from solvers.interpolation.pipeline import interpolate
     from solvers.interpolation.problem import Settings

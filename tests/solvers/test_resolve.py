@@ -26,6 +26,8 @@ from solvers.interpolation.resolve import ResolveInputError, fit_key_pose
 from solvers.log import Cancelled, Log
 from solvers.skeleton import forward_kinematics
 
+from test_interpolation import with_keyframe  # noqa: E402  (tests/solvers is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[2]
 P = names.POINT_INDEX
 
@@ -138,14 +140,9 @@ def test_secondary_keyframe_is_fitted_with_the_lengths_held(solved):
     doc, capture, previous = solved
     keys = _keys(doc)
     frame = (keys[1] + keys[2]) // 2 + 1
-    two = copy.deepcopy(doc)
-    actor = two["actors"][0]
-    actor["keyframes"] = sorted(actor["keyframes"] + [frame])
-    for o in actor["observations"]:
-        if o["frame"] == frame:
-            o["source"] = "key"
     log = Log()
-    new = interpolate(parse_capture(two), None, log, warm_start=previous, frames=(frame, frame))
+    new = interpolate(parse_capture(with_keyframe(doc, frame)), None, log, warm_start=previous,
+                      frames=(frame, frame))
     a, b = previous.actors[0], new.actors[0]
     assert b.converged, b.diagnostics["message"]
     assert b.diagnostics["resolved_frames"] == [keys[1], keys[2]]
