@@ -153,11 +153,11 @@ def jump():
     out = {}
     for factor in (1.0, 0.2):
         out[factor] = interpolate(capture, kr, Log(), pr.Settings(relaxed_accel_factor=factor)).actors[0]
-    return truth, out
+    return capture, kr, truth, out
 
 
-def test_a_flying_actor_is_smoothed_less_once_its_basin_is_found(jump):
-    truth, out = jump
+def test_with_the_relaxed_acceleration_factor_a_flying_actor_is_smoothed_less_once_its_basin_is_found(jump):
+    _, _, truth, out = jump
     firm, light = out[1.0], out[0.2]
     assert firm.diagnostics["status"] == light.diagnostics["status"] == "converged"
     w = 0.2 * pr.ACCEL_WEIGHT
@@ -169,6 +169,22 @@ def test_a_flying_actor_is_smoothed_less_once_its_basin_is_found(jump):
         assert d["accel_weight"] == d["relaxed"]["accel_weight"] == pytest.approx(w)
         assert "loosened" not in d
     assert _error_cm(light, truth) < _error_cm(firm, truth)
+
+
+def test_a_smoother_pass_that_wanders_falls_back_to_the_light_pull_alone(jump, monkeypatch):
+    capture, kr, _, out = jump
+    monkeypatch.setattr(relax, "SMOOTHER_MAX_ITER", 1)
+    a = interpolate(capture, kr, Log(), pr.Settings(relaxed_accel_factor=0.2)).actors[0]
+    assert a.diagnostics["status"] == "converged"
+    segments = [d for d in a.diagnostics["segments"] if "relaxed" in d]     # not the loosened ones
+    assert segments
+    for d in segments:
+        tried = d["relaxed"]["tried"]
+        assert d["relaxed"]["kept"] and len(tried) == 1 and tried[0]["status"] == "not_converged"
+        assert tried[0]["accel_weight"] == pytest.approx(0.2 * pr.ACCEL_WEIGHT)
+        assert "accel_weight" not in d["relaxed"]
+    # from the same firm solution, the default relaxed pass: the same motion
+    assert np.allclose(a.dof_values, out[1.0].dof_values, atol=1e-9)
 
 
 def test_by_default_the_relaxed_pass_keeps_the_acceleration_weight(walk):
