@@ -124,8 +124,8 @@ class Settings:
         relaxed_accel_factor=0.2 --motions cmu,jump,run``, true key poses,
         noise seeds 0-2; docs/design/interpolation.md, "A lighter acceleration
         weight in the relaxed pass"): CMU 2.43 -> 2.15 cm, jump 2.25 -> 2.10,
-        run 5.29 -> 5.28, but the speed benchmark's 20-frame segment 0.64 ->
-        0.92 s (3 -> 10 relaxed iterations), and with the keyframe stage's key
+        run 5.29 -> 5.28, but the speed benchmark's 20-frame segment 0.63-0.65 ->
+        0.90-1.01 s (3 -> 10 relaxed iterations), and with the keyframe stage's key
         poses (refitted) nothing gained; on the grounded walk (weight 100) it
         moved the seeds both ways (2.86 -> 3.03 cm).
     force_rate_weight : float or None
@@ -1219,12 +1219,6 @@ def firm_settings(settings):
     """``settings`` with the limbs' swing pulled as firmly as the other dofs
     (``swing_prior_weight`` None): the pass that finds the basin (``relax.py``)."""
     return replace(settings, swing_prior_weight=None)
-
-
-def relaxed_accel_weight(settings):
-    """The acceleration weight of the relaxed pass (``relax.py``): ``accel_weight`` x
-    ``relaxed_accel_factor``."""
-    return float(settings.accel_weight) * float(settings.relaxed_accel_factor)
 
 
 def dof_groups():

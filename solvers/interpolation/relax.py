@@ -33,7 +33,7 @@ Measured: docs/design/interpolation.md, "The swing pull, relaxed".
 
 from dataclasses import replace
 
-from .problem import firm_settings, relaxed_accel_weight
+from .problem import firm_settings
 
 __all__ = ["relaxing", "firm_problem", "relaxed_settings", "solve_relaxed", "relaxed_ipopt_options",
            "RELAX_MAX_ITER", "SMOOTHER_MAX_ITER"]
@@ -69,7 +69,8 @@ def relaxed_settings(settings):
     ``relaxed_accel_factor`` (the light pull on the swing is ``settings``' own)."""
     if settings.accel_weight is None:
         return settings
-    return replace(settings, accel_weight=relaxed_accel_weight(settings), relaxed_accel_factor=1.0)
+    weight = float(settings.accel_weight) * float(settings.relaxed_accel_factor)
+    return replace(settings, accel_weight=weight, relaxed_accel_factor=1.0)
 
 
 def firm_problem(prob):
@@ -132,7 +133,7 @@ def solve_relaxed(prob, seg, q_init=None, cancel=None, physics=True, end_velocit
     smoother = relaxed_settings(prob.settings)
     if smoother.accel_weight != prob.settings.accel_weight:
         tries.append((smoother, SMOOTHER_MAX_ITER))
-    if relaxing(replace(prob.settings, relaxed_accel_factor=1.0)):
+    if relaxing(replace(prob.settings, relaxed_accel_factor=1.0)):      # the swing is lighter
         tries.append((prob.settings, RELAX_MAX_ITER))
     failed = []
     for settings, max_iter in tries:
