@@ -120,10 +120,11 @@ class Settings:
         with (``diagnostics.segments[*].accel_weight``); the loosening then
         leaves it alone where it is as light already.  1 (the default): the
         relaxed pass frees the swing only.  Measured with 0.2 on the actors
-        that fly (``benchmarks/interpolation.py --quick --no-speed --set
-        relaxed_accel_factor=0.2 --motions cmu,jump,run``, true key poses,
-        noise seeds 0-2; docs/design/interpolation.md, "A lighter acceleration
-        weight in the relaxed pass"): CMU 2.43 -> 2.15 cm, jump 2.25 -> 2.10,
+        that fly (``benchmarks/interpolation.py --quick --no-speed --seeds 0 1
+        2``, true key poses, the factor then set for them in ``for_flights``;
+        ``--set relaxed_accel_factor=0.2 --motions cmu,jump,run`` gives the same
+        at seed 0; docs/design/interpolation.md, "A lighter acceleration weight
+        in the relaxed pass"): CMU 2.43 -> 2.15 cm, jump 2.25 -> 2.10,
         run 5.29 -> 5.28, but the speed benchmark's 20-frame segment 0.63-0.65 ->
         0.90-1.01 s (3 -> 10 relaxed iterations), and with the keyframe stage's key
         poses (refitted) nothing gained; on the grounded walk (weight 100) it

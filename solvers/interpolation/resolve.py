@@ -466,8 +466,8 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
         q_prev += np.stack([np.interp(s, kf, delta[:, d]) for d in range(N_DOFS)], axis=1)
         starts.append(warm_start_vector(sub, seg, q_prev, prev.contact_forces))
     # a segment the previous solve loosened or relaxed (discrepancy.py, relax.py) keeps its weight
-    loosened = segment_accel_weights(prev.diagnostics.get("segments"), sub.settings.accel_weight)
-    weights = [weight_within(loosened, sub.segment_frames(j)) for j in range(n_seg)]
+    solved_at = segment_accel_weights(prev.diagnostics.get("segments"), sub.settings.accel_weight)
+    weights = [weight_within(solved_at, sub.segment_frames(j)) for j in range(n_seg)]
     solutions = _solve_all(sub, starts, physics, log, weights)
     t_solve = time.perf_counter() - t0 - t_keys - t_build
     report = resimulate(sub, solutions)

@@ -503,7 +503,8 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
     n = seg.n
     # copies: the oracle's arrays are its cache, which the program's next solve overwrites
     # (a relaxed pass that fails returns the firm solution: its torques and root rows were the
-    # relaxed pass's last iterate's, up to 120 N m and 1 % of body weight off on CMU 01_01)
+    # relaxed pass's last iterate's: on CMU 01_01's last segment, exact tracks, the torques up
+    # to 120 N m off and the root rows 0.010 m g, where the firm motion's own are 2e-6)
     Q = np.array(c["Q"], copy=True)
     forces = np.zeros((n, framemodel.N_APPLY, 3))
     D = framemodel.friction_basis(s.mu)
