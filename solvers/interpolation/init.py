@@ -146,18 +146,25 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
     return loosen_over_smoothed(prob, solutions, log, physics)
 
 
-def _solve_auto(prob, log, physics, solve):
-    """The ``"auto"`` start of :func:`solve_with_start`."""
+def _solve_auto(prob, log, physics, solve, capped=False):
+    """The ``"auto"`` start of :func:`solve_with_start`.
+
+    ``capped``: the programs stop at an iteration cap by design (``refit``'s step 1),
+    so a solution that stopped there counts as one that converged: a segment is
+    solved again only where it reprojects poorly, and either start's solution may
+    be kept.
+    """
     from .relax import solve_relaxed
     from .transcription import STALL_ITERATIONS
     # a cycling solve is stopped early: it is solved again from the images' start below
     retry = prob.settings.image_weight > 0
     solutions = solve(prob, log, physics=physics, stall_iterations=STALL_ITERATIONS if retry else None)
     limit = RESOLVE_PX_FACTOR * float(prob.settings.noise_px)
+    done = ("converged", "not_converged") if capped else ("converged",)
     # converged far from the images (a wrong basin), or stopped short: try the other start
     poor = [k for k, sol in enumerate(solutions)
-            if sol.status == "not_converged"
-            or (sol.status == "converged" and _reprojection_px(prob, sol) > limit)]
+            if (sol.status == "not_converged" and not capped)
+            or (sol.status in done and _reprojection_px(prob, sol) > limit)]
     if not poor or not prob.settings.image_weight > 0:
         return solutions
     q0 = starting_motion(prob, "propagated")
@@ -184,8 +191,8 @@ def _solve_auto(prob, log, physics, solve):
                                "iterations": int(other.iterations)}}
         # objectives within the stopping rule's tolerance are the same optimum: keep the first
         margin = float(prob.settings.objective_tol) * abs(float(sol.stats["objective"]))
-        if other.status == "converged" and (sol.status != "converged"
-                                            or other.stats["objective"] < sol.stats["objective"] - margin):
+        if other.status in done and (sol.status not in done
+                                     or other.stats["objective"] < sol.stats["objective"] - margin):
             other.stats["start"] = dict(note, kept="propagated")
             other.seconds += sol.seconds
             solutions[k] = other

@@ -11,7 +11,10 @@ apart:
 1. every segment between consecutive keyframes is solved on its own (in
    parallel), its key poses, ends included, priors around the estimates
    (``ActorProblem.soft_segments``, the widths of ``Settings.key_*``), so
-   each end moves to where its own frames and physics put it;
+   each end moves to where its own frames and physics put it; a segment
+   that then reprojects poorly is solved again from the images' start
+   (``init.propagated_motion``), as held key poses are (``init.py``'s
+   ``"auto"``), and the lower objective is kept;
 2. each key pose becomes the mean of the poses its segments gave it, then is
    fitted to its frame's observations with its feet at the places step 1
    solved (``solved_places``, ``fit_to_places``: the mean alone does not keep
@@ -34,7 +37,7 @@ import numpy as np
 from .. import names
 from ..skeleton import forward_kinematics
 
-from .init import solve_with_start
+from .init import _solve_auto, solve_with_start
 from .layout import Layout, initial_guess
 from .problem import G, ProblemError, firm_settings, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
@@ -299,8 +302,9 @@ def solve_refit(prob, capture_actor, log, physics=True):
     prob : ActorProblem
         The problem the motion was solved with (the refitted key poses, held).
     solutions : list of SegmentSolution
-        Its segments; ``stats["refit"]`` holds step 1's status, iterations and
-        time and how far the key pose at the segment's start moved (m, rad).
+        Its segments; ``stats["refit"]`` holds step 1's status, iterations, time and
+        start (``"linear"``, or ``"propagated"`` where it was solved again) and how
+        far the key pose at the segment's start moved (m, rad).
 
     Raises
     ------
@@ -308,7 +312,9 @@ def solve_refit(prob, capture_actor, log, physics=True):
         The user cancelled.
     """
     loose = replace(prob, soft_segments=True, settings=first_pass_settings(prob.settings))
-    first = solve_segments(loose, log.sub(0.0, 0.5), physics=physics)
+    # a segment far from its images after step 1 (the run of table 1 from its linear start:
+    # 7.6 px) is solved again from the images' start, as held key poses are (init.py)
+    first = _solve_auto(loose, log.sub(0.0, 0.5), physics, solve_segments, capped=True)
     key_q, votes = consensus_key_poses(prob, first)
     key_q = fit_to_places(prob, capture_actor, key_q, solved_places(prob, first))
     try:
@@ -346,7 +352,8 @@ def solve_refit(prob, capture_actor, log, physics=True):
         one = by_start.get(int(s.frames[0]))
         s.stats["refit"] = {
             "first_pass": None if one is None else {"status": one.status, "iterations": one.iterations,
-                                                    "seconds": round(one.seconds, 3)},
+                                                    "seconds": round(one.seconds, 3),
+                                                    "start": (one.stats.get("start") or {}).get("kept", "linear")},
             "votes": int(votes[k]),
             "root_moved_m": float(np.linalg.norm(moved[k, :3])),
             "angles_moved_rad_max": float(np.max(np.abs(moved[k, 3:]))),

@@ -161,6 +161,27 @@ def test_run_of_table_1_improves():
     assert "start" not in results["linear"]["segments"][0]
 
 
+@pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
+                         / "deepmimic" / "humanoid3d_run.txt").is_file(), reason="evaluation data absent")
+def test_the_run_with_estimated_key_poses_is_refitted_from_the_images_start():
+    """The same run through the keyframe stage (2 px, seed 0): step 1 of the refit, from the
+    linear start, left the segment 7.6 px from its images and shortened the stride from
+    1.42 to 0.95 m; solved again from the images' start it is kept (16.02 -> 14.62 cm, session
+    21; the run stays ``contact_off_floor``: its key poses are 20-24 cm off along the rays)."""
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.log import Log
+    bench = _benchmark()
+    capture, truth, kr = bench.scene(bench.load("run", quick=True), estimated=True)
+    a = interpolate(capture, kr, Log()).actors[0]
+    first = a.diagnostics["segments"][0]["refit"]["first_pass"]
+    assert first["start"] == "propagated"
+    ka = kr.actors[0]
+    lengths = np.array([ka.bone_lengths_m[b] for b in names.BONES])
+    X = forward_kinematics(a.dof_values, lengths)
+    err = float(np.linalg.norm(X - truth.points[a.frames - 1], axis=-1).mean()) * 100.0
+    assert err < 15.5
+
+
 def test_stall_watch_stops_only_a_solve_far_from_feasible_that_no_longer_improves():
     from solvers.interpolation.transcription import _StallWatch
     lbg, ubg = np.zeros(3), np.array([0.0, 0.0, np.inf])

@@ -232,3 +232,39 @@ def test_feet_stay_put_with_the_keyframe_stage_key_poses():
         assert result.actors[0].converged, d["message"]
         assert d["contact_slide_mm_mean"] < 0.5, motion
         assert d["ground_penetration_mm_max"] < 1.0, motion
+
+
+def test_step_1_solves_a_poorly_reprojecting_segment_again_from_the_images_start(monkeypatch):
+    """Step 1 stops at its iteration cap by design, so a segment there counts as done:
+    where it reprojects poorly it is solved again from the propagated start and the lower
+    objective is kept, whichever start reached it.  At the default factor this jump's
+    flight segment (6.8 px after step 1) is retried; then every segment is made "poor"
+    (``RESOLVE_PX_FACTOR`` 0)."""
+    from dataclasses import replace
+    from solvers.interpolation import init, problem as pr, refit
+    from solvers.interpolation.solve import solve_segments
+    _, capture, truth, kr = make_scene(keyframes=4)
+    prob = pr.build_problem(capture, _with_sigma(kr), "athlete")
+    loose = replace(prob, soft_segments=True, settings=refit.first_pass_settings(prob.settings))
+    plain = init._solve_auto(loose, Log(), True, solve_segments, capped=True)
+    limit = init.RESOLVE_PX_FACTOR * loose.settings.noise_px
+    retried = [("start" in s.stats) for s in plain]
+    assert retried == [init._reprojection_px(loose, s) > limit for s in plain] and any(retried)
+    monkeypatch.setattr(init, "RESOLVE_PX_FACTOR", 0.0)
+    retried = init._solve_auto(loose, Log(), True, solve_segments, capped=True)
+    kept = set()
+    for s in retried:
+        st = s.stats["start"]
+        assert s.status in refit.VOTING
+        objective = {k: st[k]["objective"] for k in ("linear", "propagated")}
+        margin = loose.settings.objective_tol * abs(objective["linear"])
+        assert objective[st["kept"]] <= min(objective.values()) + margin
+        assert s.stats["objective"] == pytest.approx(objective[st["kept"]])
+        kept.add(st["kept"])
+    # a step-1 segment is not converged at its cap: the rule without ``capped`` would never
+    # keep the other start for it
+    assert any(s.status == "not_converged" for s in retried)
+    # end to end: each segment's diagnostics name its step-1 start
+    result, _ = solve(capture, _with_sigma(kr))
+    assert {s["refit"]["first_pass"]["start"] for s in result.actors[0].diagnostics["segments"]} <= \
+        {"linear", "propagated"}
