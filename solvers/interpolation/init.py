@@ -48,7 +48,7 @@ from .. import names
 from ..blas_threads import single_blas_thread
 from ..skeleton import DOF_LOWER, DOF_UPPER, N_DOFS
 
-__all__ = ["solve_with_start", "starting_motion", "propagated_motion", "DEFAULT_START"]
+__all__ = ["solve_with_start", "solve_auto", "starting_motion", "propagated_motion", "DEFAULT_START"]
 
 #: How ``pipeline.interpolate_actor`` starts the segment programs when
 #: ``problem.Settings.start`` does not say (its default is the same):
@@ -142,12 +142,12 @@ def solve_with_start(prob, log, physics=True, start=None, solve=None):
         q0 = starting_motion(prob, start)
         solutions = solve(prob, log, physics=physics, q_init=q0)
         return loosen_over_smoothed(prob, solutions, log, physics)
-    solutions = _solve_auto(prob, log, physics, solve)
+    solutions = solve_auto(prob, log, physics, solve)
     return loosen_over_smoothed(prob, solutions, log, physics)
 
 
-def _solve_auto(prob, log, physics, solve, capped=False):
-    """The ``"auto"`` start of :func:`solve_with_start`.
+def solve_auto(prob, log, physics, solve, capped=False):
+    """The ``"auto"`` start of :func:`solve_with_start`, without its loosening.
 
     ``capped``: the programs stop at an iteration cap by design (``refit``'s step 1),
     so a solution that stopped there counts as one that converged: a segment is

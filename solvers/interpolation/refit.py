@@ -37,7 +37,7 @@ import numpy as np
 from .. import names
 from ..skeleton import forward_kinematics
 
-from .init import _solve_auto, solve_with_start
+from .init import solve_auto, solve_with_start
 from .layout import Layout, initial_guess
 from .problem import G, ProblemError, firm_settings, with_key_poses
 from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
@@ -314,7 +314,7 @@ def solve_refit(prob, capture_actor, log, physics=True):
     loose = replace(prob, soft_segments=True, settings=first_pass_settings(prob.settings))
     # a segment far from its images after step 1 (the run of table 1 from its linear start:
     # 7.6 px) is solved again from the images' start, as held key poses are (init.py)
-    first = _solve_auto(loose, log.sub(0.0, 0.5), physics, solve_segments, capped=True)
+    first = solve_auto(loose, log.sub(0.0, 0.5), physics, solve_segments, capped=True)
     key_q, votes = consensus_key_poses(prob, first)
     key_q = fit_to_places(prob, capture_actor, key_q, solved_places(prob, first))
     try:

@@ -238,7 +238,7 @@ def test_step_1_solves_a_poorly_reprojecting_segment_again_from_the_images_start
     """Step 1 stops at its iteration cap by design, so a segment there counts as done:
     where it reprojects poorly it is solved again from the propagated start and the lower
     objective is kept, whichever start reached it.  At the default factor this jump's
-    flight segment (6.8 px after step 1) is retried; then every segment is made "poor"
+    middle segment (6.8 px after step 1) is retried; then every segment is made "poor"
     (``RESOLVE_PX_FACTOR`` 0)."""
     from dataclasses import replace
     from solvers.interpolation import init, problem as pr, refit
@@ -246,13 +246,12 @@ def test_step_1_solves_a_poorly_reprojecting_segment_again_from_the_images_start
     _, capture, truth, kr = make_scene(keyframes=4)
     prob = pr.build_problem(capture, _with_sigma(kr), "athlete")
     loose = replace(prob, soft_segments=True, settings=refit.first_pass_settings(prob.settings))
-    plain = init._solve_auto(loose, Log(), True, solve_segments, capped=True)
+    plain = init.solve_auto(loose, Log(), True, solve_segments, capped=True)
     limit = init.RESOLVE_PX_FACTOR * loose.settings.noise_px
     retried = [("start" in s.stats) for s in plain]
     assert retried == [init._reprojection_px(loose, s) > limit for s in plain] and any(retried)
     monkeypatch.setattr(init, "RESOLVE_PX_FACTOR", 0.0)
-    retried = init._solve_auto(loose, Log(), True, solve_segments, capped=True)
-    kept = set()
+    retried = init.solve_auto(loose, Log(), True, solve_segments, capped=True)
     for s in retried:
         st = s.stats["start"]
         assert s.status in refit.VOTING
@@ -260,7 +259,6 @@ def test_step_1_solves_a_poorly_reprojecting_segment_again_from_the_images_start
         margin = loose.settings.objective_tol * abs(objective["linear"])
         assert objective[st["kept"]] <= min(objective.values()) + margin
         assert s.stats["objective"] == pytest.approx(objective[st["kept"]])
-        kept.add(st["kept"])
     # a step-1 segment is not converged at its cap: the rule without ``capped`` would never
     # keep the other start for it
     assert any(s.status == "not_converged" for s in retried)
