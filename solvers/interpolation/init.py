@@ -157,7 +157,8 @@ def solve_auto(prob, log, physics, solve, capped=False):
     from .relax import solve_relaxed
     from .transcription import STALL_ITERATIONS
     # a cycling solve is stopped early: it is solved again from the images' start below
-    retry = prob.settings.image_weight > 0
+    # (a capped program ends before the stall rule could: no watch)
+    retry = prob.settings.image_weight > 0 and not capped
     solutions = solve(prob, log, physics=physics, stall_iterations=STALL_ITERATIONS if retry else None)
     limit = RESOLVE_PX_FACTOR * float(prob.settings.noise_px)
     done = ("converged", "not_converged") if capped else ("converged",)
