@@ -129,6 +129,11 @@ def build_parser():
                         "10 for an actor whose contacts leave no frame in the air, such as a walk, 0 for "
                         "one that jumps or runs; 0 turns it off; 15 smooths the spikes at heel strikes "
                         "and lifts further; never across a landing from flight or a take-off)")
+    r.add_argument("--continuity", choices=("auto", "position", "velocity"), default=None,
+                   help="auto (default): segments meet at the keyframes' poses, and are solved again "
+                        "with the velocity continuous where their contact forces do not carry the "
+                        "body's weight (a run with keyframes mid-stance); velocity: continuous in "
+                        "velocity at every keyframe (slower); position: meet at the poses only")
     r.add_argument("--soft-ends", type=float, default=None, metavar="S",
                    help="how long (s) the first and last frames of a contact that hands the weight "
                         "over may find the foot above the floor, not pushing (default 0.03, and 0.10 "
@@ -471,6 +476,8 @@ def _physics_settings(args):
         if not args.force_rate >= 0:
             raise _Exit(EXIT_INVALID, f"--force-rate {args.force_rate}: expected a weight >= 0")
         out["force_rate_weight"] = float(args.force_rate)
+    if args.continuity is not None:
+        out["continuity"] = args.continuity
     if args.soft_ends is not None:
         if not 0 <= args.soft_ends < 10:
             raise _Exit(EXIT_INVALID, f"--soft-ends {args.soft_ends}: expected seconds >= 0 (e.g. 0.03, or 0)")

@@ -39,12 +39,13 @@ from ..skeleton import rotations as rot
 from ..skeleton.kinematics import root_rotation
 from . import framemodel
 from .force_spikes import force_spikes
+from .weight_balance import WEIGHT_BALANCE_TOL, balance_diagnostics, weight_balance
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
 from .resimulate import resimulate
 from .init import solve_with_start
 from .refit import solve_refit
-from .solve import segment_fixed_points, solve_segments, velocity_jumps
+from .solve import segment_fixed_points, solve_segments, velocity_jumps, velocity_pass
 
 __all__ = ["interpolate", "interpolate_actor"]
 
@@ -157,9 +158,10 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
                  "places are estimated from the images")
     n_messages = len(log.messages)
     if prob.settings.key_poses == "refit":
-        prob, solutions = solve_refit(prob, capture.actor(name), log.sub(0.0, 0.9), physics)
+        prob, solutions = solve_refit(prob, capture.actor(name), log.sub(0.0, 0.85), physics)
     else:
-        solutions = solve_with_start(prob, log.sub(0.0, 0.9), physics, solve=solve_segments)
+        solutions = solve_with_start(prob, log.sub(0.0, 0.85), physics, solve=solve_segments)
+    solutions, velocity_pass_record = _velocity_continuity(prob, solutions, physics, log.sub(0.85, 0.9), name)
     t_solve = time.perf_counter() - t0 - t_build
     log.progress(0.92, "re-simulating")
     # one BLAS thread: on the shared two-core machine multithreaded OpenBLAS took
@@ -170,6 +172,8 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     result = _assemble(prob, solutions, report, keyframe_result.actor(name),
                        {"build": t_build, "solve": t_solve, "resimulation": t_resim})
     result.diagnostics["timings_s"]["interpolation"] = round(time.perf_counter() - t0, 3)
+    if velocity_pass_record is not None:
+        result.diagnostics["velocity_pass"] = velocity_pass_record
     spikes = result.diagnostics["contact_force_spike_frames"]
     if spikes:
         shown = ", ".join(str(f) for f in spikes[:6]) + (", ..." if len(spikes) > 6 else "")
@@ -179,6 +183,23 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
                     f"{result.diagnostics['contact_force_spike_bw_max']:.1f} body weights in single frames "
                     f"({shown}), next to contact changes: those frames' forces and torques are not "
                     f"estimates to rely on; for smooth forces {smooth}")
+    carried, needed = (result.diagnostics[k] for k in ("contact_force_weight_carried",
+                                                       "contact_force_weight_needed"))
+    if physics and carried is not None and abs(carried - needed) > WEIGHT_BALANCE_TOL:
+        where = ", ".join(map(str, result.diagnostics["contact_force_weight_unexplained_keyframes"]))
+        if velocity_pass_record is None:
+            fix = ("solving with the velocity continuous at the keyframes (command line: --continuity "
+                   "velocity) may mend it")
+        else:
+            fix = (f"solved again with the velocity continuous at the keyframes "
+                   f"({velocity_pass_record['segments_converged']} of {len(solutions)} segments converged), "
+                   "it still misses")
+        log.warning(f"actor {name!r}: over the clip the contact forces carry {100 * carried:.0f} % of the "
+                    f"body weight where the motion needs {100 * needed:.0f} %: the rest is the motion's "
+                    f"vertical velocity jumping at keyframes ({where or 'none inside'}), which no force "
+                    "explains. The motion is a fit; its contact forces and joint torques are not "
+                    f"estimates to rely on. Keyframes inside the stance phases of a run give this; {fix} "
+                    "(see the user guide, \"Forces of a run\")")
     for why in sorted({w for w in map(framemodel.frame_warning, segment_fixed_points(prob)) if w}):
         log.warning(f"the physics ran about 1.3x slower than it can: {why}")
     result.diagnostics["warnings"] = list(prob.warnings) + [
@@ -193,6 +214,77 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
 
 
 # ---------------------------------------------------------------------------
+
+def _weight_carried(prob, solutions):
+    """Body weight the solutions' contact forces carry over the clip, and what their
+    motion needs (``weight_balance``; body weights)."""
+    from .. import dynamics
+    q = _stitch(prob, solutions, "q")
+    vertical = _stitch(prob, solutions, "forces")[:, :, 2].sum(axis=1)
+    for point in {p for s in solutions for p in s.fixed_forces}:
+        parts = [s.fixed_forces.get(point, np.zeros((len(s.frames), 3))) for s in solutions]
+        vertical = vertical + np.concatenate([f[:-1] for f in parts[:-1]] + [parts[-1]])[:, 2]
+    com_z = dynamics.com_position(q, prob.lengths, prob.params)[:, 2]
+    carried, needed, _ = weight_balance(vertical / (prob.mass_kg * G), com_z, prob.dt, G)
+    return carried, needed
+
+
+def _velocity_continuity(prob, solutions, physics, log, name):
+    """The solutions, made continuous in velocity at the keyframes where that is asked
+    for (``Settings.continuity`` "velocity": after every path, whose re-solves free the
+    ends again) or, with "auto", where their forces do not carry the body's weight.
+
+    The second is the run of ``weight_balance.py``: segments meeting at mid-stance
+    keyframes in position only let the body sink towards them.  Solved again with the
+    velocity held at the two neighbours' mean, the forces carry it (measured on the
+    Rajagopal run: 64 -> 100 % of the body weight, where the motion needs 99 %); the
+    pass is kept when the forces then carry more of the weight (a segment whose pass
+    failed keeps its first solution).
+
+    Returns
+    -------
+    solutions : list of SegmentSolution
+    record : dict or None
+        ``diagnostics["velocity_pass"]``: why it ran, the weight gap before and after
+        (body weights), whether it was kept; None when it did not run.
+    """
+    n = prob.n_segments
+    if (not physics or prob.settings.continuity == "position" or n < 2 or len(solutions) != n
+            or any(s.status != CONVERGED for s in solutions)):
+        return solutions, None
+    asked = prob.settings.continuity == "velocity"
+    carried, needed = _weight_carried(prob, solutions)
+    before = carried - needed
+    if asked:
+        if max(velocity_jumps(prob, solutions), default=0.0) < 1e-6:
+            return solutions, None
+    elif abs(before) <= WEIGHT_BALANCE_TOL:
+        return solutions, None
+    if not asked:
+        log.info(f"actor {name!r}: the contact forces carry {100 * carried:.0f} % of the body weight where "
+                 f"the motion needs {100 * needed:.0f} %; solving the segments again with the velocity "
+                 "continuous at the keyframes")
+    passed = velocity_pass(prob, solutions, physics, log)
+    carried, needed = _weight_carried(prob, passed)
+    after = carried - needed
+    # a segment whose pass failed keeps its first solution (velocity_pass): every segment
+    # kept is a converged one, and the pass is worth keeping when the forces carry more of
+    # the weight (measured on the Rajagopal run, seeds 1 / 2: 5 of 6 segments converged,
+    # the gap -0.40 -> -0.11 and -0.33 -> -0.04)
+    kept = asked or abs(after) < abs(before)
+    record = {"reason": "continuity" if asked else "weight", "kept": bool(kept),
+              "weight_gap_before": round(float(before), 4), "weight_gap_after": round(float(after), 4),
+              "segments_converged": int(sum(a is not b for a, b in zip(solutions, passed)))}
+    if not asked:
+        if kept:
+            log.info(f"actor {name!r}: with the velocity continuous the forces carry {100 * carried:.0f} % "
+                     f"of the body weight where the motion needs {100 * needed:.0f} %")
+        else:
+            log.info(f"actor {name!r}: the velocity-continuous pass did not help ({record['segments_converged']} "
+                     f"of {n} segments converged, the forces at {100 * carried:.0f} % where {100 * needed:.0f} % "
+                     "is needed); the first motion is kept")
+    return (passed if kept else solutions), record
+
 
 def _stitch(prob, solutions, attr):
     """Per-frame arrays of all segments (a keyframe belongs to the segment it starts)."""
@@ -410,6 +502,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
                        "a flight too long) or add a keyframe inside")
     jumps = velocity_jumps(prob, solutions)
     spikes, spike_bw = _force_spikes(prob, solutions)
+    contacts = _contact_forces(prob, solutions, X)
     diagnostics = {
         "reprojection_px_mean": mean_px,
         "reprojection_px_per_frame": [None if not np.isfinite(v) else round(float(v), 4) for v in per_frame],
@@ -421,6 +514,10 @@ def _assemble(prob, solutions, report, key_actor, timings):
         "velocity_jump_at_keyframes_max": max(jumps, default=0.0),
         "contact_force_spike_frames": spikes,
         "contact_force_spike_bw_max": spike_bw,
+        # the body weight the forces carry over the clip, against what its motion needs
+        # (weight_balance.py): apart where velocity jumps at keyframes stand in for a push
+        **balance_diagnostics(prob.frames, q, prob.lengths, prob.params, prob.mass_kg, prob.dt,
+                              prob.key_frames, contacts, G),
         "status": status,
         "message": message,
         "segments": seg_diags,
@@ -438,7 +535,7 @@ def _assemble(prob, solutions, report, key_actor, timings):
     return ActorResult(prob.name, prob.frames, X, q[:, :3], quat, prob.mass_kg,
                        {b: float(l) for b, l in zip(names.BONES, prob.lengths)},
                        list(DOF_NAMES), q, list(ACTUATED_DOF_NAMES), u,
-                       _contact_forces(prob, solutions, X), diagnostics, extra)
+                       contacts, diagnostics, extra)
 
 
 def _force_spikes(prob, solutions):

@@ -277,10 +277,13 @@ class Settings:
     workers : int or None
         Processes for the segments; None: one per segment when there are at
         most two per core, else one per core (``solve.default_workers``).
-    continuity : {"velocity", "position"}
-        ``velocity``: a second pass makes the velocity continuous at every
-        keyframe (see ``solve.solve_segments``); ``position``: segments meet
-        at the key poses only (faster).
+    continuity : {"auto", "velocity", "position"}
+        ``auto`` (default): segments meet at the key poses, and are solved again
+        with the velocity continuous at the keyframes (``solve.velocity_pass``)
+        where their contact forces do not carry the body's weight
+        (``weight_balance.py``: a run with keyframes mid-stance); ``velocity``:
+        the velocity continuous at every keyframe, after every path (slower);
+        ``position``: segments meet at the key poses only (the paper's).
     max_sole_gap_m : float
         A key pose may put a contact sole this far from the floor; farther is
         ``contact_off_floor``.
@@ -337,7 +340,7 @@ class Settings:
     objective_tol: float = 1e-4
     constraint_tol: float = 1e-3
     workers: object = None
-    continuity: str = "position"
+    continuity: str = "auto"
     max_sole_gap_m: float = 0.05
     max_contact_shift_m: float = 0.05
     max_flight_s: float = 1.0
@@ -438,8 +441,8 @@ class Settings:
                 raise ValueError(f"settings.{name}: invalid value {getattr(self, name)!r}")
         if self.robust not in ("cauchy", "geman_mcclure", "l2"):
             raise ValueError(f"settings.robust: expected cauchy, geman_mcclure or l2, got {self.robust!r}")
-        if self.continuity not in ("velocity", "position"):
-            raise ValueError(f"settings.continuity: expected velocity or position, got {self.continuity!r}")
+        if self.continuity not in ("auto", "velocity", "position"):
+            raise ValueError(f"settings.continuity: expected auto, velocity or position, got {self.continuity!r}")
         if self.start not in ("auto", "propagated", "linear"):
             raise ValueError(f"settings.start: expected auto, propagated or linear, got {self.start!r}")
         if self.key_poses not in KEY_POSE_MODES:

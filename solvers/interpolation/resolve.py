@@ -41,6 +41,7 @@ from . import framemodel
 from .discrepancy import segment_accel_weights, weight_within
 from .layout import Layout, initial_guess
 from .problem import SOURCES, ProblemError, Settings, build_problem, clip_phases
+from .weight_balance import balance_diagnostics
 
 __all__ = ["ResolveInputError", "resolve", "resolve_actor", "segments_overlapping",
            "fit_key_pose", "warm_start_vector", "previous_keyframes", "WARM_IPOPT"]
@@ -478,6 +479,9 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
     replaced = [f for f in range(a, b + 1) if f < b or b == last]
     merged = merge_frames(prev, part, replaced, time.perf_counter() - t0, (a, b))
     d = merged.diagnostics
+    # the weight the forces carry is the whole clip's: counted again over the merged motion
+    d.update(balance_diagnostics(merged.frames, _dofs(merged, name), prob.lengths, prob.params, prob.mass_kg,
+                                 prob.dt, keys, merged.contact_forces, G))
     if d["status"] == CONVERGED:
         log.info(f"actor {name!r}: frames {a}..{b} re-solved ({n_seg} segment(s), "
                  f"{sum(s.iterations for s in solutions)} iterations), bone lengths held; "

@@ -27,7 +27,7 @@ from .relax import solve_relaxed
 from .resolve import WARM_IPOPT
 from .transcription import solve_segment
 
-__all__ = ["solve_segments", "default_workers"]
+__all__ = ["solve_segments", "velocity_pass", "default_workers"]
 
 _CANCEL = None
 
@@ -169,21 +169,61 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     first = _split_failed_flights(prob, first, physics, log)
     if not second or len(first) != n:
         return first
-    v_keys = [0.5 * (a.qd[-1] + b.qd[0]) for a, b in zip(first[:-1], first[1:])]
+    return velocity_pass(prob, first, physics, log.sub(0.6, 1.0), workers, keep_failed=False)
+
+
+def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True):
+    """The segments solved again with the velocity continuous at every interior keyframe.
+
+    Each segment is re-solved from its solution (a warm start, ``resolve.WARM_IPOPT``,
+    at the acceleration weight it was solved with) with the velocity at every interior
+    keyframe held at the mean of the two neighbours' (so the motion is C1 across the
+    keyframes: a flight split by a keyframe stays one parabola).
+
+    Parameters
+    ----------
+    prob : ActorProblem
+    solutions : list of SegmentSolution
+        One per segment, in order.
+    physics : bool
+    log : Log
+    workers : int, optional
+    keep_failed : bool
+        Where a segment's pass does not converge, keep its previous solution (its ends'
+        velocities then differ again) instead of the failed one.
+
+    Returns
+    -------
+    list of SegmentSolution
+        ``stats["pass1"]`` keeps the previous solve's iterations, time and status, and
+        ``stats["velocity_jump_pass1"]`` the jump at the segment's end before.
+    """
+    n = prob.n_segments
+    if n < 2 or len(solutions) != n:
+        return list(solutions)
+    if workers is None:
+        workers = default_workers(n, prob.settings)
+    v_keys = [0.5 * (a.qd[-1] + b.qd[0]) for a, b in zip(solutions[:-1], solutions[1:])]
     jobs = []
     for i in range(n):
         ends = (v_keys[i - 1] if i > 0 else None, v_keys[i] if i < n - 1 else None)
-        weight = first[i].stats.get("accel_weight")      # a relaxed pass's lighter one, if any
-        jobs.append((i, (physics, None, first[i].x, ends, dict(WARM_IPOPT), weight)))
-    final = _run(prob, jobs, workers, log.sub(0.6, 1.0), " (continuity)")
-    for a, b in zip(first, final):
+        weight = solutions[i].stats.get("accel_weight")      # a relaxed pass's lighter one, if any
+        jobs.append((i, (physics, None, solutions[i].x, ends, dict(WARM_IPOPT), weight)))
+    final = _run(prob, jobs, max(1, min(int(workers), n)), log, " (continuity)")
+    jumps1 = velocity_jumps(prob, solutions)
+    out = []
+    for i, (a, b) in enumerate(zip(solutions, final)):
+        if keep_failed and b.status != "converged" and b.status != "cancelled":
+            out.append(a)
+            continue
         b.stats["pass1"] = {"iterations": a.iterations, "seconds": round(a.seconds, 3),
                             "status": a.status}
-        b.stats["velocity_jump_pass1"] = None
-    jumps1 = velocity_jumps(prob, first)
-    for i, sol in enumerate(final):
-        sol.stats["velocity_jump_pass1"] = jumps1[i] if i < len(jumps1) else None
-    return final
+        b.stats["velocity_jump_pass1"] = jumps1[i] if i < len(jumps1) else None
+        for key in ("refit", "loosened", "relaxed", "start"):   # what made the solution it came from
+            if key in a.stats and key not in b.stats:
+                b.stats[key] = a.stats[key]
+        out.append(b)
+    return out
 
 
 def _hard_if_soft_failed(prob, solutions, physics, q_init, workers, log):

@@ -427,6 +427,9 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
     status, _, err = main("reconstruct", capture_file, "-o", out, "--soft-ends", "0.05", registry=registry)
     assert status == 0, err
     assert (seen[-1].contact_soft_ends_s, seen[-1].contact_roll_off_s) == (0.05, ROLL_S)
+    for mode in ("auto", "position", "velocity"):
+        status, _, err = main("reconstruct", capture_file, "-o", out, "--continuity", mode, registry=registry)
+        assert status == 0 and seen[-1].continuity == mode, err
     for bad, name in ((("--mu", "0"), "--mu"), (("--force-rate", "-1"), "--force-rate"),
                       (("--soft-ends", "-0.1"), "--soft-ends"), (("--loosen", "-1"), "--loosen"),
                       (("--loosen", "nan"), "--loosen")):

@@ -342,6 +342,14 @@ def test_jump_forces_carry_the_body(jump):
     assert a.diagnostics["contact_force_spike_frames"] == spikes
     warned = any("single frames" in w for w in a.diagnostics["warnings"])
     assert warned == bool(spikes)
+    # over the clip the forces carry what the centre of mass' motion needs (weight_balance.py)
+    from solvers.interpolation.weight_balance import WEIGHT_BALANCE_TOL, weight_balance
+    com = dynamics.com_position(a.dof_values, prob.lengths, prob.params)[:, 2]
+    carried, needed, _ = weight_balance(total[:, 2] / mg, com, prob.dt, G)
+    assert a.diagnostics["contact_force_weight_carried"] == pytest.approx(carried, abs=1e-4)
+    assert a.diagnostics["contact_force_weight_needed"] == pytest.approx(needed, abs=1e-4)
+    assert abs(carried - needed) < WEIGHT_BALANCE_TOL
+    assert not any("where the motion needs" in w for w in a.diagnostics["warnings"])
     assert a.torque_names == list(ACTUATED_DOF_NAMES)
     assert a.dof_names == list(DOF_NAMES)
     assert np.all(np.isfinite(a.torque_values)) and np.abs(a.torque_values).max() > 10.0

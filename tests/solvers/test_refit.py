@@ -266,3 +266,21 @@ def test_step_1_solves_a_poorly_reprojecting_segment_again_from_the_images_start
     result, _ = solve(capture, _with_sigma(kr))
     assert {s["refit"]["first_pass"]["start"] for s in result.actors[0].diagnostics["segments"]} <= \
         {"linear", "propagated"}
+
+
+def test_velocity_continuity_asked_for_holds_after_the_refit():
+    """``continuity="velocity"`` holds in the result whatever path made it: refit's held
+    pass and the loosening re-solve segments with free end velocities, and a last pass
+    (``solve.velocity_pass``) makes them continuous again at every interior keyframe."""
+    _, capture, truth, kr = make_scene(keyframes=4)
+    est = _with_sigma(kr)
+    free, _ = solve(capture, est, continuity="position")
+    held, log = solve(capture, est, continuity="velocity")
+    f, h = free.actors[0], held.actors[0]
+    assert h.converged, h.diagnostics["message"]
+    assert f.diagnostics["velocity_jump_at_keyframes_max"] > 0.1          # rad/s or m/s
+    assert h.diagnostics["velocity_jump_at_keyframes_max"] < 1e-6
+    assert h.diagnostics["velocity_pass"]["reason"] == "continuity"
+    assert "velocity_pass" not in f.diagnostics
+    assert all("refit" in s for s in h.diagnostics["segments"])
+    assert h.diagnostics["root_residual_force_N_max"] < 0.005 * h.mass_kg * G
