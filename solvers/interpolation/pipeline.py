@@ -51,6 +51,7 @@ __all__ = ["interpolate", "interpolate_actor"]
 
 _P = names.POINT_INDEX
 G = 9.81
+ROOT_TRANSLATION = (0, 1, 2)        # DOF_NAMES indices of the root's position
 
 
 def interpolate(capture, keyframe_result, log, settings=None, physics=True, warm_start=None,
@@ -236,10 +237,10 @@ def _velocity_continuity(prob, solutions, physics, log, name):
 
     The second is the run of ``weight_balance.py``: segments meeting at mid-stance
     keyframes in position only let the body sink towards them.  Solved again with the
-    velocity held at the two neighbours' mean, the forces carry it (measured on the
-    Rajagopal run: 64 -> 100 % of the body weight, where the motion needs 99 %); the
-    pass is kept when the forces then carry more of the weight (a segment whose pass
-    failed keeps its first solution).
+    root's translational velocity held at the two neighbours' mean, the forces carry it
+    (measured on the Rajagopal run, seeds 0-2: 64 / 57 / 67 % of the body weight -> 94 /
+    92 / 92 %, where the motion needs 97 / 97 / 100 %); the pass is kept when the forces
+    then carry more of the weight (a segment whose pass failed keeps its first solution).
 
     Returns
     -------
@@ -264,7 +265,10 @@ def _velocity_continuity(prob, solutions, physics, log, name):
         log.info(f"actor {name!r}: the contact forces carry {100 * carried:.0f} % of the body weight where "
                  f"the motion needs {100 * needed:.0f} %; solving the segments again with the velocity "
                  "continuous at the keyframes")
-    passed = velocity_pass(prob, solutions, physics, log)
+    # for the weight, the root's translation: held in all 37 dofs the run's 3D error rose
+    # 0.4-1.0 cm (seeds 0-2: 8.4 / 11.6 / 10.5 -> 8.9 / 12.0 / 11.5), in these 3 it did not
+    # (8.3 / 11.5 / 10.4), and the forces carried the weight as well or better
+    passed = velocity_pass(prob, solutions, physics, log, dofs=None if asked else ROOT_TRANSLATION)
     carried, needed = _weight_carried(prob, passed)
     after = carried - needed
     # a segment whose pass failed keeps its first solution (velocity_pass): every segment
@@ -512,6 +516,10 @@ def _assemble(prob, solutions, report, key_actor, timings):
         "ground_penetration_mm_max": pen_mm,
         "flight_com_acceleration_error_max": _flight_com_error(prob, q),
         "velocity_jump_at_keyframes_max": max(jumps, default=0.0),
+        # the root's translation alone (m/s): what a velocity pass for the weight holds
+        "root_velocity_jump_at_keyframes_max": max(
+            (float(np.max(np.abs(a.qd[-1, :3] - b.qd[0, :3]))) for a, b in zip(solutions[:-1], solutions[1:])),
+            default=0.0),
         "contact_force_spike_frames": spikes,
         "contact_force_spike_bw_max": spike_bw,
         # the body weight the forces carry over the clip, against what its motion needs

@@ -172,7 +172,7 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     return velocity_pass(prob, first, physics, log.sub(0.6, 1.0), workers, keep_failed=False)
 
 
-def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True):
+def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True, dofs=None):
     """The segments solved again with the velocity continuous at every interior keyframe.
 
     Each segment is re-solved from its solution (a warm start, ``resolve.WARM_IPOPT``,
@@ -191,6 +191,8 @@ def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True)
     keep_failed : bool
         Where a segment's pass does not converge, keep its previous solution (its ends'
         velocities then differ again) instead of the failed one.
+    dofs : sequence of int, optional
+        Only these dofs' velocities are held (``DOF_NAMES`` indices; default all).
 
     Returns
     -------
@@ -204,6 +206,10 @@ def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True)
     if workers is None:
         workers = default_workers(n, prob.settings)
     v_keys = [0.5 * (a.qd[-1] + b.qd[0]) for a, b in zip(solutions[:-1], solutions[1:])]
+    if dofs is not None:
+        free = np.ones(N_DOFS, bool)
+        free[list(dofs)] = False
+        v_keys = [np.where(free, np.nan, v) for v in v_keys]      # NaN: free (fix_end_velocity)
     jobs = []
     for i in range(n):
         ends = (v_keys[i - 1] if i > 0 else None, v_keys[i] if i < n - 1 else None)

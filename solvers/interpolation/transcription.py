@@ -71,7 +71,8 @@ def initial_forces(orc, x0):
 # IPOPT through casadi
 
 def fix_end_velocity(lay, seg, x, lbx, ubx, end, v):
-    """Hold the velocity at the first (``end=0``) or last frame at ``v`` (37,).
+    """Hold the velocity at the first (``end=0``) or last frame at ``v`` (37,); a NaN
+    entry leaves that dof's velocity free.
 
     A clamped spline's end velocity depends on its two end controls only; the
     outer one is the key pose, so the next one is fixed (bounds lower = upper).
@@ -84,9 +85,11 @@ def fix_end_velocity(lay, seg, x, lbx, ubx, end, v):
             outer, inner, i_in = seg.q_end[dofs], nc - 2, idx[nc - 2]
             b_out, b_in = B1[-1, -1], B1[-1, -2]
         value = (np.asarray(v, float)[dofs] - b_out * outer) / b_in
-        x[i_in] = value
-        lbx[i_in] = value
-        ubx[i_in] = value
+        held = np.isfinite(value)
+        i_in = np.asarray(i_in)[held]
+        x[i_in] = value[held]
+        lbx[i_in] = value[held]
+        ubx[i_in] = value[held]
 
 
 def variable_scaling(orc, x0, lam_g0):

@@ -115,9 +115,8 @@ def test_a_run_met_in_position_only_leaves_out_a_fifth_of_its_weight_and_says_so
 @needs_run
 def test_by_default_the_run_is_solved_again_continuous_in_velocity_and_carries_its_weight():
     """The same run by default (``continuity="auto"``): the check fails after the solve, the
-    segments are solved again with the velocity held at the keyframes, and the forces then
-    carry the weight (measured: 104 % where the motion needs 105 %; the vertical force's
-    error against the plates 119 -> 96 % body weight)."""
+    segments are solved again with the root's translational velocity held at the keyframes,
+    and the forces then carry the weight."""
     from solvers.interpolation.pipeline import interpolate
     from solvers.log import Log
     capture, kr = _run_capture()
@@ -130,5 +129,7 @@ def test_by_default_the_run_is_solved_again_continuous_in_velocity_and_carries_i
     assert abs(record["weight_gap_after"]) <= WEIGHT_BALANCE_TOL
     carried, needed, _ = _own_balance(a)
     assert abs(carried - needed) <= WEIGHT_BALANCE_TOL
-    assert d["velocity_jump_at_keyframes_max"] < 1e-6
+    # held for the weight: the root's translational velocity, not the joints'
+    assert d["root_velocity_jump_at_keyframes_max"] < 1e-6
+    assert d["velocity_jump_at_keyframes_max"] > 0.1
     assert not any("where the motion needs" in w for w in d["warnings"])
