@@ -265,29 +265,39 @@ def _velocity_continuity(prob, solutions, physics, log, name):
         log.info(f"actor {name!r}: the contact forces carry {100 * carried:.0f} % of the body weight where "
                  f"the motion needs {100 * needed:.0f} %; solving the segments again with the velocity "
                  "continuous at the keyframes")
-    # for the weight, the root's translation: held in all 37 dofs the run's 3D error rose
-    # 0.4-1.0 cm (seeds 0-2: 8.4 / 11.6 / 10.5 -> 8.9 / 12.0 / 11.5), in these 3 it did not
-    # (8.3 / 11.5 / 10.4), and the forces carried the weight as well or better
-    passed = velocity_pass(prob, solutions, physics, log, dofs=None if asked else ROOT_TRANSLATION)
-    carried, needed = _weight_carried(prob, passed)
-    after = carried - needed
-    # a segment whose pass failed keeps its first solution (velocity_pass): every segment
-    # kept is a converged one, and the pass is worth keeping when the forces carry more of
-    # the weight (measured on the Rajagopal run, seeds 1 / 2: 5 of 6 segments converged,
-    # the gap -0.40 -> -0.11 and -0.33 -> -0.04)
-    kept = asked or abs(after) < abs(before)
-    record = {"reason": "continuity" if asked else "weight", "kept": bool(kept),
-              "weight_gap_before": round(float(before), 4), "weight_gap_after": round(float(after), 4),
-              "segments_converged": int(sum(a is not b for a, b in zip(solutions, passed)))}
+    # for the weight, the root's translation first: held in all 37 dofs the run's 3D error
+    # rose 0.4-1.0 cm (seeds 0-2: 8.4 / 11.6 / 10.5 -> 8.9 / 12.0 / 11.5), in these 3 it did
+    # not (8.3 / 11.5 / 10.4), and the forces carried the weight as well; all 37 only where
+    # that leaves the gap above the tolerance (the joints' velocities move the centre of
+    # mass too: with Smooth Forces the root alone left -0.15 to -0.18)
+    tries = [(None if asked else ROOT_TRANSLATION, solutions)]
+    best, best_gap, held, converged = solutions, before, None, 0
+    while tries:
+        dofs, start = tries.pop()
+        passed = velocity_pass(prob, start, physics, log, dofs=dofs)
+        carried, needed = _weight_carried(prob, passed)
+        gap = carried - needed
+        # a segment whose pass failed keeps the solution it started from (velocity_pass):
+        # every segment kept is a converged one; the pass is kept where the forces carry
+        # more of the weight (measured on the Rajagopal run, seeds 1 / 2 with all 37 dofs: 5
+        # of 6 segments converged, the gap -0.40 -> -0.11 and -0.33 -> -0.04)
+        if asked or abs(gap) < abs(best_gap):
+            best, best_gap, held = passed, gap, "all" if dofs is None else "root translation"
+            converged = int(sum(a is not b for a, b in zip(start, passed)))
+        if dofs is not None and abs(best_gap) > WEIGHT_BALANCE_TOL:
+            tries.append((None, best))
+    kept = held is not None
+    record = {"reason": "continuity" if asked else "weight", "kept": kept, "held": held,
+              "weight_gap_before": round(float(before), 4), "weight_gap_after": round(float(best_gap), 4),
+              "segments_converged": converged}
     if not asked:
+        carried, needed = _weight_carried(prob, best)
         if kept:
-            log.info(f"actor {name!r}: with the velocity continuous the forces carry {100 * carried:.0f} % "
-                     f"of the body weight where the motion needs {100 * needed:.0f} %")
+            log.info(f"actor {name!r}: with the velocity continuous ({held}) the forces carry "
+                     f"{100 * carried:.0f} % of the body weight where the motion needs {100 * needed:.0f} %")
         else:
-            log.info(f"actor {name!r}: the velocity-continuous pass did not help ({record['segments_converged']} "
-                     f"of {n} segments converged, the forces at {100 * carried:.0f} % where {100 * needed:.0f} % "
-                     "is needed); the first motion is kept")
-    return (passed if kept else solutions), record
+            log.info(f"actor {name!r}: the velocity-continuous pass did not help; the first motion is kept")
+    return best, record
 
 
 def _stitch(prob, solutions, attr):

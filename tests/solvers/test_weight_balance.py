@@ -124,7 +124,7 @@ def test_by_default_the_run_is_solved_again_continuous_in_velocity_and_carries_i
     d = a.diagnostics
     assert d["status"] == "converged"
     record = d["velocity_pass"]
-    assert record["reason"] == "weight" and record["kept"]
+    assert record["reason"] == "weight" and record["kept"] and record["held"] == "root translation"
     assert record["weight_gap_before"] < -WEIGHT_BALANCE_TOL
     assert abs(record["weight_gap_after"]) <= WEIGHT_BALANCE_TOL
     carried, needed, _ = _own_balance(a)
