@@ -133,3 +133,25 @@ def test_by_default_the_run_is_solved_again_continuous_in_velocity_and_carries_i
     assert d["root_velocity_jump_at_keyframes_max"] < 1e-6
     assert d["velocity_jump_at_keyframes_max"] > 0.1
     assert not any("where the motion needs" in w for w in d["warnings"])
+
+
+@needs_run
+def test_where_the_root_alone_does_not_carry_the_weight_every_velocity_is_held_next():
+    """The same run with Smooth Forces (the force rate 15): the root's velocity held alone
+    still leaves the forces short by more than the tolerance, so every dof's velocity is
+    held next, from that pass; the smaller gap is kept, and as it still misses, the result
+    says so (measured: the gap -0.38 -> -0.16 body weights, 14 s)."""
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.interpolation.problem import Settings
+    from solvers.log import Log
+    capture, kr = _run_capture()
+    a = interpolate(capture, kr, Log(), Settings(key_poses="refit", force_rate_weight=15.0)).actors[0]
+    d = a.diagnostics
+    record = d["velocity_pass"]
+    assert record["kept"] and record["held"] == "all"
+    assert abs(record["weight_gap_after"]) < abs(record["weight_gap_before"])
+    carried, needed, _ = _own_balance(a)
+    assert carried - needed == pytest.approx(record["weight_gap_after"], abs=1e-3)
+    warned = [w for w in d["warnings"] if "of the body weight where the motion needs" in w]
+    assert (abs(carried - needed) > WEIGHT_BALANCE_TOL) == bool(warned)
+    assert not warned or "it still misses" in warned[0]
