@@ -479,7 +479,10 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
     replaced = [f for f in range(a, b + 1) if f < b or b == last]
     merged = merge_frames(prev, part, replaced, time.perf_counter() - t0, (a, b))
     d = merged.diagnostics
-    # the weight the forces carry is the whole clip's: counted again over the merged motion
+    # the weight the forces carry is the whole clip's: counted again over the merged motion;
+    # a re-solve runs no velocity pass (the span's keyframes meet in position), so the first
+    # solve's record of one no longer describes the motion
+    d.pop("velocity_pass", None)
     d.update(balance_diagnostics(merged.frames, _dofs(merged, name), prob.lengths, prob.params, prob.mass_kg,
                                  prob.dt, keys, merged.contact_forces, G))
     if d["status"] == CONVERGED:
@@ -608,7 +611,8 @@ def merge_frames(prev, part, replaced, seconds, span):
     segs += list(d_new.get("segments") or [])
     d["segments"] = sorted(segs, key=lambda s: s.get("frames", [0])[0])
     for key in ("root_residual_force_N_max", "root_residual_torque_Nm_max",
-                "velocity_jump_at_keyframes_max", "ground_penetration_mm_max",
+                "velocity_jump_at_keyframes_max", "root_velocity_jump_at_keyframes_max",
+                "ground_penetration_mm_max",
                 "flight_com_acceleration_error_max", "resimulation_qdd_defect_max",
                 "resimulation_drift_mm_max"):
         vals = [v for v in (d_old.get(key), d_new.get(key)) if isinstance(v, (int, float))]
