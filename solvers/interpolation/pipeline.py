@@ -39,7 +39,7 @@ from ..skeleton import rotations as rot
 from ..skeleton.kinematics import root_rotation
 from . import framemodel
 from .force_spikes import force_spikes
-from .weight_balance import WEIGHT_BALANCE_TOL, balance_diagnostics, weight_balance
+from .weight_balance import WEIGHT_BALANCE_TOL, balance_diagnostics
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
 from .resimulate import resimulate
@@ -218,16 +218,11 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
 
 def _weight_carried(prob, solutions):
     """Body weight the solutions' contact forces carry over the clip, and what their
-    motion needs (``weight_balance``; body weights)."""
-    from .. import dynamics
+    motion needs (``weight_balance``; body weights): the result's own figures."""
     q = _stitch(prob, solutions, "q")
-    vertical = _stitch(prob, solutions, "forces")[:, :, 2].sum(axis=1)
-    for point in {p for s in solutions for p in s.fixed_forces}:
-        parts = [s.fixed_forces.get(point, np.zeros((len(s.frames), 3))) for s in solutions]
-        vertical = vertical + np.concatenate([f[:-1] for f in parts[:-1]] + [parts[-1]])[:, 2]
-    com_z = dynamics.com_position(q, prob.lengths, prob.params)[:, 2]
-    carried, needed, _ = weight_balance(vertical / (prob.mass_kg * G), com_z, prob.dt, G)
-    return carried, needed
+    d = balance_diagnostics(prob.frames, q, prob.lengths, prob.params, prob.mass_kg, prob.dt,
+                            prob.key_frames, _contact_forces(prob, solutions, forward_kinematics(q, prob.lengths)), G)
+    return d["contact_force_weight_carried"], d["contact_force_weight_needed"]
 
 
 def _velocity_continuity(prob, solutions, physics, log, name):
@@ -246,8 +241,9 @@ def _velocity_continuity(prob, solutions, physics, log, name):
     -------
     solutions : list of SegmentSolution
     record : dict or None
-        ``diagnostics["velocity_pass"]``: why it ran, the weight gap before and after
-        (body weights), whether it was kept; None when it did not run.
+        ``diagnostics["velocity_pass"]``: why it ran, which velocities were held, the
+        weight gap before and after (body weights), how many segments converged, whether it
+        was kept; None when it did not run.
     """
     n = prob.n_segments
     if (not physics or prob.settings.continuity == "position" or n < 2 or len(solutions) != n
@@ -267,13 +263,14 @@ def _velocity_continuity(prob, solutions, physics, log, name):
                  "continuous at the keyframes")
     # for the weight, the root's translation first: held in all 37 dofs the run's 3D error
     # rose 0.4-1.0 cm (seeds 0-2: 8.4 / 11.6 / 10.5 -> 8.9 / 12.0 / 11.5), in these 3 it did
-    # not (8.3 / 11.5 / 10.4), and the forces carried the weight as well; all 37 only where
-    # that leaves the gap above the tolerance (the joints' velocities move the centre of
-    # mass too: with Smooth Forces the root alone left -0.15 to -0.18)
-    tries = [(None if asked else ROOT_TRANSLATION, solutions)]
+    # not (8.3 / 11.5 / 10.4), and the forces carried the weight as well; all 37 next only
+    # where that leaves the gap above the tolerance (the joints' velocities move the centre
+    # of mass too: with Smooth Forces the root alone left -0.15 to -0.18)
     best, best_gap, held, converged = solutions, before, None, 0
-    while tries:
-        dofs, start = tries.pop()
+    for dofs in ((None,) if asked else (ROOT_TRANSLATION, None)):
+        if dofs is None and not asked and abs(best_gap) <= WEIGHT_BALANCE_TOL:
+            break
+        start = best
         passed = velocity_pass(prob, start, physics, log, dofs=dofs)
         carried, needed = _weight_carried(prob, passed)
         gap = carried - needed
@@ -284,8 +281,6 @@ def _velocity_continuity(prob, solutions, physics, log, name):
         if asked or abs(gap) < abs(best_gap):
             best, best_gap, held = passed, gap, "all" if dofs is None else "root translation"
             converged = int(sum(a is not b for a, b in zip(start, passed)))
-        if dofs is not None and abs(best_gap) > WEIGHT_BALANCE_TOL:
-            tries.append((None, best))
     kept = held is not None
     record = {"reason": "continuity" if asked else "weight", "kept": kept, "held": held,
               "weight_gap_before": round(float(before), 4), "weight_gap_after": round(float(best_gap), 4),
