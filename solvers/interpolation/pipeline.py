@@ -34,7 +34,7 @@ from .. import names
 from ..blas_threads import single_blas_thread
 from ..formats import ActorResult, Camera, ContactForce, Result
 from ..formats.result import CONVERGED
-from ..skeleton import ACTUATED_DOF_NAMES, DOF_NAMES, forward_kinematics
+from ..skeleton import ACTUATED_DOF_NAMES, DOF_INDEX, DOF_NAMES, forward_kinematics
 from ..skeleton import rotations as rot
 from ..skeleton.kinematics import root_rotation
 from . import framemodel
@@ -51,7 +51,7 @@ __all__ = ["interpolate", "interpolate_actor"]
 
 _P = names.POINT_INDEX
 G = 9.81
-ROOT_TRANSLATION = (0, 1, 2)        # DOF_NAMES indices of the root's position
+ROOT_TRANSLATION = tuple(DOF_INDEX[d] for d in ("root.tx", "root.ty", "root.tz"))
 
 
 def interpolate(capture, keyframe_result, log, settings=None, physics=True, warm_start=None,
@@ -266,7 +266,7 @@ def _velocity_continuity(prob, solutions, physics, log, name):
     # not (8.3 / 11.5 / 10.4), and the forces carried the weight as well; all 37 next only
     # where that leaves the gap above the tolerance (the joints' velocities move the centre
     # of mass too: with Smooth Forces the root alone left -0.15 to -0.18)
-    best, best_gap, held, converged = solutions, before, None, 0
+    best, best_gap, best_weight, held, converged = solutions, before, (carried, needed), None, 0
     for dofs in ((None,) if asked else (ROOT_TRANSLATION, None)):
         if dofs is None and not asked and abs(best_gap) <= WEIGHT_BALANCE_TOL:
             break
@@ -279,14 +279,15 @@ def _velocity_continuity(prob, solutions, physics, log, name):
         # more of the weight (measured on the Rajagopal run, seeds 1 / 2 with all 37 dofs: 5
         # of 6 segments converged, the gap -0.40 -> -0.11 and -0.33 -> -0.04)
         if asked or abs(gap) < abs(best_gap):
-            best, best_gap, held = passed, gap, "all" if dofs is None else "root translation"
+            best, best_gap, best_weight = passed, gap, (carried, needed)
+            held = "all" if dofs is None else "root translation"
             converged = int(sum(a is not b for a, b in zip(start, passed)))
     kept = held is not None
     record = {"reason": "continuity" if asked else "weight", "kept": kept, "held": held,
               "weight_gap_before": round(float(before), 4), "weight_gap_after": round(float(best_gap), 4),
               "segments_converged": converged}
     if not asked:
-        carried, needed = _weight_carried(prob, best)
+        carried, needed = best_weight
         if kept:
             log.info(f"actor {name!r}: with the velocity continuous ({held}) the forces carry "
                      f"{100 * carried:.0f} % of the body weight where the motion needs {100 * needed:.0f} %")
@@ -522,9 +523,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
         "flight_com_acceleration_error_max": _flight_com_error(prob, q),
         "velocity_jump_at_keyframes_max": max(jumps, default=0.0),
         # the root's translation alone (m/s): what a velocity pass for the weight holds
-        "root_velocity_jump_at_keyframes_max": max(
-            (float(np.max(np.abs(a.qd[-1, :3] - b.qd[0, :3]))) for a, b in zip(solutions[:-1], solutions[1:])),
-            default=0.0),
+        "root_velocity_jump_at_keyframes_max": max(velocity_jumps(prob, solutions, ROOT_TRANSLATION),
+                                                   default=0.0),
         "contact_force_spike_frames": spikes,
         "contact_force_spike_bw_max": spike_bw,
         # the body weight the forces carry over the clip, against what its motion needs

@@ -100,17 +100,15 @@ def segment_fixed_points(prob):
 
 
 def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_iterations=None):
-    """Solve every segment of ``prob``, then make the velocities continuous.
+    """Solve every segment of ``prob``.
 
-    Pass 1 solves the segments independently (in parallel); with
+    The segments are solved independently (in parallel); with
     ``settings.key_poses == "soft"`` there is one program over the clip, and
     when it fails the segments are solved with the key poses held
-    (``_hard_if_soft_failed``).  When
-    ``settings.continuity == "velocity"`` and there are several segments,
-    pass 2 re-solves each one from its pass-1 solution (a warm start,
-    ``resolve.WARM_IPOPT``) with the velocity at every interior keyframe held
-    at the mean of the two neighbours' (so the motion is C1 across keyframes:
-    a flight split by a keyframe stays one parabola).
+    (``_hard_if_soft_failed``).  ``settings.continuity`` is not read here: the
+    paths after this one (the loosening, refit) re-solve segments with free ends,
+    so the pipeline makes the velocity continuous once, after all of them
+    (:func:`velocity_pass`, ``pipeline._velocity_continuity``).
 
     Parameters
     ----------
@@ -124,7 +122,7 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     workers : int, optional
         Overrides ``prob.settings.workers``.
     stall_iterations : int, optional
-        Pass 1 stops a segment's firm solve that has come no nearer its constraints
+        Stops a segment's firm solve that has come no nearer its constraints
         for this many iterations (``transcription.STALL_ITERATIONS``), as not
         converged: for a caller that solves such segments again from another
         start (the "auto" start, ``init.solve_with_start``).
@@ -132,7 +130,7 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     Returns
     -------
     list of SegmentSolution
-        In segment order; ``stats["pass1"]`` keeps pass 1's iterations and time.
+        In segment order.
 
     Raises
     ------
@@ -150,8 +148,6 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     if workers is None:
         workers = default_workers(n, prob.settings)
     workers = max(1, min(int(workers), n))
-    second = prob.settings.continuity == "velocity" and n > 1
-    span1 = (0.0, 0.6) if second else (0.0, 1.0)
 
     def init_for(i):
         if q_init is None:
@@ -163,16 +159,13 @@ def solve_segments(prob, log, physics=True, q_init=None, workers=None, stall_ite
     _warm_functions(prob)
     opts = None if stall_iterations is None else {"stall_iterations": int(stall_iterations)}
     jobs = [(i, (physics, init_for(i), None, (None, None), opts)) for i in range(n)]
-    first = _run(prob, jobs, workers, log.sub(*span1), "")
+    first = _run(prob, jobs, workers, log, "")
     if prob.settings.key_poses == "soft":
         return _hard_if_soft_failed(prob, first, physics, q_init, workers, log)
-    first = _split_failed_flights(prob, first, physics, log)
-    if not second or len(first) != n:
-        return first
-    return velocity_pass(prob, first, physics, log.sub(0.6, 1.0), workers, keep_failed=False)
+    return _split_failed_flights(prob, first, physics, log)
 
 
-def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True, dofs=None):
+def velocity_pass(prob, solutions, physics, log, workers=None, dofs=None):
     """The segments solved again with the velocity continuous at every interior keyframe.
 
     Each segment is re-solved from its solution (a warm start, ``resolve.WARM_IPOPT``,
@@ -188,17 +181,14 @@ def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True,
     physics : bool
     log : Log
     workers : int, optional
-    keep_failed : bool
-        Where a segment's pass does not converge, keep its previous solution (its ends'
-        velocities then differ again) instead of the failed one.
     dofs : sequence of int, optional
         Only these dofs' velocities are held (``DOF_NAMES`` indices; default all).
 
     Returns
     -------
     list of SegmentSolution
-        ``stats["pass1"]`` keeps the previous solve's iterations, time and status, and
-        ``stats["velocity_jump_pass1"]`` the jump at the segment's end before.
+        Where a segment's pass does not converge, its previous solution (its ends'
+        velocities then differ again).
     """
     n = prob.n_segments
     if n < 2 or len(solutions) != n:
@@ -216,15 +206,11 @@ def velocity_pass(prob, solutions, physics, log, workers=None, keep_failed=True,
         weight = solutions[i].stats.get("accel_weight")      # a relaxed pass's lighter one, if any
         jobs.append((i, (physics, None, solutions[i].x, ends, dict(WARM_IPOPT), weight)))
     final = _run(prob, jobs, max(1, min(int(workers), n)), log, " (continuity)")
-    jumps1 = velocity_jumps(prob, solutions)
     out = []
-    for i, (a, b) in enumerate(zip(solutions, final)):
-        if keep_failed and b.status != "converged" and b.status != "cancelled":
+    for a, b in zip(solutions, final):
+        if b.status not in ("converged", "cancelled"):
             out.append(a)
             continue
-        b.stats["pass1"] = {"iterations": a.iterations, "seconds": round(a.seconds, 3),
-                            "status": a.status}
-        b.stats["velocity_jump_pass1"] = jumps1[i] if i < len(jumps1) else None
         for key in ("refit", "loosened", "relaxed", "start"):   # what made the solution it came from
             if key in a.stats and key not in b.stats:
                 b.stats[key] = a.stats[key]
@@ -339,9 +325,8 @@ def _run(prob, jobs, workers, log, label):
     return results
 
 
-def velocity_jumps(prob, solutions):
-    """Largest velocity difference across each interior keyframe (rad/s or m/s)."""
-    out = []
-    for a, b in zip(solutions[:-1], solutions[1:]):
-        out.append(float(np.max(np.abs(a.qd[-1] - b.qd[0]))))
-    return out
+def velocity_jumps(prob, solutions, dofs=None):
+    """Largest velocity difference across each interior keyframe (rad/s or m/s), over
+    ``dofs`` (``DOF_NAMES`` indices; default all)."""
+    cols = slice(None) if dofs is None else list(dofs)
+    return [float(np.max(np.abs(a.qd[-1, cols] - b.qd[0, cols]))) for a, b in zip(solutions[:-1], solutions[1:])]
