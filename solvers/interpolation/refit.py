@@ -15,10 +15,12 @@ apart:
    that then reprojects poorly is solved again from the images' start
    (``init.propagated_motion``), as held key poses are (``init.py``'s
    ``"auto"``), and the lower objective is kept;
-2. each key pose becomes the mean of the poses its segments gave it, then is
-   fitted to its frame's observations with its feet at the places step 1
-   solved (``solved_places``, ``fit_to_places``: the mean alone does not keep
-   a foot where both segments put it);
+2. each key pose becomes the mean of the poses its segments gave it (at the
+   clip's planted first and last keyframes, which one segment reaches, the
+   estimate is the second vote: ``with_planted_ends``), then is fitted to its
+   frame's observations with its feet at the places step 1 solved
+   (``solved_places``, ``fit_to_places``: the mean alone does not keep a foot
+   where both segments put it);
 3. the segments are solved again holding those key poses, from step 1's
    solution (warm-started as a re-solve is): the motion is continuous at
    the keyframes and meets the contacts there, as with held key poses.
@@ -44,7 +46,8 @@ from .resolve import WARM_IPOPT, _frame_observations, fit_key_pose
 from .discrepancy import loosen_over_smoothed
 from .solve import _run, default_workers, solve_segments
 
-__all__ = ["solve_refit", "consensus_key_poses", "consensus_key_forces", "first_pass_settings"]
+__all__ = ["solve_refit", "consensus_key_poses", "consensus_key_forces", "first_pass_settings",
+           "with_planted_ends"]
 
 # step 1 only has to move the ends: 10 iterations at a 1e-3 relative objective change
 # instead of 40 at 1e-4 took the 100-frame CMU clip of benchmarks/interpolation.py from
@@ -138,6 +141,34 @@ def _motion(prob, solutions, key_q):
     return q
 
 
+def _footprints(prob):
+    """Contact phases that must keep one rigid foot's places: ground phases of one side
+    that overlap in time (transitively), each fixed phase alone.
+
+    Returns
+    -------
+    list of list of (str, int)
+        ``("ground" | "fixed", index)`` groups.
+    """
+    side = {i: ph.point[-2:] for i, ph in enumerate(prob.ground)}
+    groups, seen = [], set()
+    for i in range(len(prob.ground)):
+        if i in seen:
+            continue
+        group, todo = [], [i]
+        while todo:
+            g = todo.pop()
+            if g in seen:
+                continue
+            seen.add(g)
+            group.append(("ground", g))
+            pg = prob.ground[g]
+            todo += [h for h, ph in enumerate(prob.ground) if h not in seen and side[h] == side[g]
+                     and max(ph.start, pg.start) <= min(ph.end, pg.end)]
+        groups.append(group)
+    return groups + [[("fixed", i)] for i in range(len(prob.fixed))]
+
+
 def solved_places(prob, solutions):
     """Place of every ground and fixed contact phase, as step 1 solved it.
 
@@ -163,26 +194,8 @@ def solved_places(prob, solutions):
             if len(inside) == len(places):
                 for i, x in zip(inside, places):
                     solved.setdefault((kind, i), {})[si] = np.asarray(x, float)
-    # footprints: ground phases of one side that overlap in time; fixed phases alone
-    side = {i: ph.point[-2:] for i, ph in enumerate(prob.ground)}
-    groups, seen = [], set()
-    for i in range(len(prob.ground)):
-        if i in seen:
-            continue
-        group, todo = [], [i]
-        while todo:
-            g = todo.pop()
-            if g in seen:
-                continue
-            seen.add(g)
-            group.append(("ground", g))
-            pg = prob.ground[g]
-            todo += [h for h, ph in enumerate(prob.ground) if h not in seen and side[h] == side[g]
-                     and max(ph.start, pg.start) <= min(ph.end, pg.end)]
-        groups.append(group)
-    groups += [[("fixed", i)] for i in range(len(prob.fixed))]
     out = {}
-    for group in groups:
+    for group in _footprints(prob):
         frames = {}
         for key in group:
             ph = (prob.ground if key[0] == "ground" else prob.fixed)[key[1]]
@@ -196,6 +209,68 @@ def solved_places(prob, solutions):
             if best in solved.get(key, {}):
                 out[key] = solved[key][best]
     return out
+
+
+def with_planted_ends(prob, key_q, votes, places):
+    """The estimate as a second vote at the clip's planted end keyframes.
+
+    An interior key pose is the mean of two segments' poses; the clip's first and last
+    are one segment's, free to slide along the camera rays where its frames do not pin
+    them, while the keyframe stage placed them with the other keyframes' contacts.  At
+    an end keyframe with a contact at its frame and one vote, the key pose becomes the
+    mean of the estimate and that vote, and the contact places the mean of the
+    estimate's and step 1's; each ground place moves its whole footprint
+    (``_footprints``) with it along the floor, so the foot's other places stay one rigid
+    foot away (the heel moved alone made the generated walk's ball slide 1.04 mm).  A
+    footprint planted at both ends moves by half the mean of the two estimates' offsets.
+
+    Measured over ``benchmarks/interpolation.py --quick --estimated-keys`` (seeds 0-5):
+    the mean 3D error 7.81 -> 7.01 cm (the run 13.4 -> 10.9); the estimate alone at
+    those ends 6.97, but with the jump 0.2-0.7 cm worse and one ``contact_off_floor``.
+
+    Parameters
+    ----------
+    prob : ActorProblem
+        Its key poses are the estimates.
+    key_q : ndarray (K, 37)
+        The consensus (``consensus_key_poses``).
+    votes : ndarray of int (K,)
+    places : dict
+        ``solved_places``.
+
+    Returns
+    -------
+    key_q : ndarray (K, 37)
+    places : dict
+    planted : list of int
+        The keyframes (indices into ``prob.key_frames``) that took the estimate's vote.
+    """
+    key_q, places = key_q.copy(), dict(places)
+    groups = _footprints(prob)
+    planted, offsets = [], {}      # footprint -> the estimates' offsets from its place
+    for k in sorted({0, len(prob.key_frames) - 1}):
+        f = int(prob.key_frames[k])
+        at_f = [(kind, i) for kind, phases in (("ground", prob.ground), ("fixed", prob.fixed))
+                for i, ph in enumerate(phases) if ph.start <= f <= ph.end]
+        if votes[k] != 1 or not at_f:
+            continue
+        planted.append(k)
+        key_q[k] = 0.5 * (prob.key_q[k] + key_q[k])
+        X = forward_kinematics(prob.key_q[k], prob.lengths)
+        for g, group in enumerate(groups):
+            # the footprint follows its first phase at this frame: one rigid foot
+            key = next((key for key in sorted(group) if key in at_f and key in places), None)
+            if key is not None:
+                ph = (prob.ground if key[0] == "ground" else prob.fixed)[key[1]]
+                offsets.setdefault(g, []).append(X[names.POINT_INDEX[ph.point]] - places[key])
+    for g, offs in offsets.items():
+        shift = 0.5 * np.mean(offs, axis=0)
+        if groups[g][0][0] == "ground":
+            shift[2] = 0.0      # a ground place stays on its sole's height
+        for key in groups[g]:
+            if key in places:
+                places[key] = places[key] + shift
+    return key_q, places, planted
 
 
 def fit_to_places(prob, capture_actor, key_q, places):
@@ -316,7 +391,8 @@ def solve_refit(prob, capture_actor, log, physics=True):
     # 7.6 px) is solved again from the images' start, as held key poses are (init.py)
     first = solve_auto(loose, log.sub(0.0, 0.5), physics, solve_segments, capped=True)
     key_q, votes = consensus_key_poses(prob, first)
-    key_q = fit_to_places(prob, capture_actor, key_q, solved_places(prob, first))
+    key_q, places, planted = with_planted_ends(prob, key_q, votes, solved_places(prob, first))
+    key_q = fit_to_places(prob, capture_actor, key_q, places)
     try:
         held = with_key_poses(prob, capture_actor, key_q)
     except ProblemError as e:
@@ -355,6 +431,9 @@ def solve_refit(prob, capture_actor, log, physics=True):
                                                     "seconds": round(one.seconds, 3),
                                                     "start": (one.stats.get("start") or {}).get("kept", "linear")},
             "votes": int(votes[k]),
+            # its end keyframes where the estimate counted as a second vote (with_planted_ends)
+            "estimate_voted_at": [int(prob.key_frames[j]) for j in planted
+                                  if int(prob.key_frames[j]) in (int(s.frames[0]), int(s.frames[-1]))],
             "root_moved_m": float(np.linalg.norm(moved[k, :3])),
             "angles_moved_rad_max": float(np.max(np.abs(moved[k, 3:]))),
         }

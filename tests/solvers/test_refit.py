@@ -219,6 +219,53 @@ def test_a_footprint_takes_its_places_from_one_program():
     assert all(v[0] != 0.0 for v in solved_places(prob, sols).values())
 
 
+def test_planted_clip_ends_take_the_estimate_as_a_second_vote():
+    """At the clip's first and last keyframe, with a contact at its frame and one segment's
+    vote, the key pose is the mean of the estimate and that vote and every place of the
+    footprint moves by half the way to the estimate's foot, along the floor; interior key
+    poses and a keyframe no segment reached stay as they were."""
+    from solvers import names
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.refit import _footprints, with_planted_ends
+    from solvers.skeleton import forward_kinematics
+    _, capture, truth, kr = make_scene(keyframes=4)
+    prob = pr.build_problem(capture, kr, "athlete")
+    K = len(prob.key_frames)
+    ends = [k for k in (0, K - 1)
+            if any(ph.start <= prob.key_frames[k] <= ph.end for ph in prob.ground)]
+    assert ends, "the scene should start or end standing"
+    consensus = prob.key_q.copy()
+    consensus[:, 0] += 0.04                       # every segment put the body 4 cm along x
+    places = {("ground", i): np.array([0.1 * i, 0.2, 0.03]) for i in range(len(prob.ground))}
+    votes = np.array([1] + [2] * (K - 2) + [1])
+    key_q, moved, planted = with_planted_ends(prob, consensus, votes, places)
+    assert planted == ends
+    for k in range(K):
+        want = 0.5 * (prob.key_q[k] + consensus[k]) if k in ends else consensus[k]
+        assert np.allclose(key_q[k], want), k
+    touched = set()
+    for k in ends:
+        f = prob.key_frames[k]
+        X = forward_kinematics(prob.key_q[k], prob.lengths)
+        for group in _footprints(prob):
+            at_f = [i for kind, i in group if kind == "ground" and prob.ground[i].start <= f <= prob.ground[i].end]
+            if not at_f:
+                continue
+            i = min(at_f)                      # the footprint moves with its first phase at f
+            own = X[names.POINT_INDEX[prob.ground[i].point]]
+            shift = moved[("ground", i)] - places[("ground", i)]
+            assert np.allclose(shift[:2], 0.5 * (own[:2] - places[("ground", i)][:2]))
+            assert shift[2] == 0.0                            # on its sole's height still
+            for key in group:                                  # one rigid foot
+                assert np.allclose(moved[key] - places[key], shift)
+            touched |= set(group)
+    assert touched and all(np.array_equal(moved[key], places[key]) for key in set(places) - touched)
+    # no segment reached the last keyframe: nothing to average it with
+    votes[-1] = 0
+    key_q, _, planted = with_planted_ends(prob, consensus, votes, places)
+    assert K - 1 not in planted and np.array_equal(key_q[-1], consensus[-1])
+
+
 def test_feet_stay_put_with_the_keyframe_stage_key_poses():
     """The whole default path (keyframe stage, then refit): the contacts do not slide and
     the soles do not sink, where the mean of two segments' key poses alone slid 1 mm on
