@@ -6,7 +6,7 @@ Run from the repository root (the data live in ``../shared/evaldata`` or
     .venv/bin/python benchmarks/interpolation.py [--quick] [--motions cmu,jump,run,walk]
         [--no-speed] [--repeat 3] [--key-poses auto|hard|refit|soft] [--force-rate W]
         [--set NAME=VALUE] [--seeds 0 1 2] [--estimated-keys]
-        [--floor lowest|flat] [--contact-tol M] [--contact-above-stance]
+        [--floor lowest|flat] [--contact-tol M] [--contact-above-stance] [--hand-contacts]
 
 Accuracy (table 1).  Each motion (CMU 01_01 jumps; DeepMimic jump, run, walk)
 is made exactly representable by the skeleton (``Motion.rigidified``),
@@ -19,6 +19,9 @@ included) with their true key poses, ground contacts detected from the data
 floor and slower than 0.5 m/s; ``--contact-tol`` and ``--contact-above-stance``
 change the 5 cm and measure it from each point's own stance level), the floor
 under the lowest slow sole (``--floor flat``: where the feet stand flat).
+The held-out DeepMimic clips run too (``--motions backflip,cartwheel``; a
+cartwheel needs ``--hand-contacts``: the hands on the floor marked as fixed
+contacts, ``solvers.scenes.detect_hand_contacts``).
 The key poses are exact so the table measures the interpolation alone (table
 2, ``benchmarks/grf_opensim.py``, runs the whole pipeline).  Methods, as in the
 paper's comparison:
@@ -72,6 +75,8 @@ from solvers.interpolation.reference import keyframe_result_from_truth, linear_i
 from solvers.log import Log  # noqa: E402
 from solvers.scenes.cameras import static_camera  # noqa: E402
 from solvers.scenes.capture_builder import make_capture  # noqa: E402
+from solvers.scenes.evaldata import detect_hand_contacts  # noqa: E402
+from solvers.scenes.motions import contact_intervals  # noqa: E402
 from solvers.skeleton import DOF_NAMES, forward_kinematics  # noqa: E402
 
 from benchmarks.settings_options import (add_contact_options, add_settings_options, contact_options,  # noqa: E402
@@ -104,15 +109,20 @@ def load(name, quick, contacts=None, floor="lowest"):
     return m.rigidified()
 
 
-def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=None):
+def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=None, hands=False):
     """Capture, truth and keyframe result: the true key poses, or (``estimated``) the
     keyframe stage's from keyframe annotations with the same 2 px noise.
-    ``track_noise_px``: the tracks' noise (default ``NOISE_PX``)."""
+    ``track_noise_px``: the tracks' noise (default ``NOISE_PX``); ``hands``: the hands
+    resting on the floor marked as fixed contacts (``detect_hand_contacts``)."""
     nk = max(2, int(round(key_fraction * motion.n_frames)) + 1)
     track = NOISE_PX if track_noise_px is None else track_noise_px
     doc, truth = make_capture(motion, static_camera(motion), keyframes=nk,
                               noise_px=NOISE_PX if estimated else 0.0, track_noise_px=track, seed=seed)
     actor = doc["actors"][0]
+    if hands:
+        for point, mask in detect_hand_contacts(motion.points, motion.fps).items():
+            actor["contacts"] += [{"kind": "fixed", "point": point, "start": a, "end": b}
+                                  for a, b in contact_intervals(mask, motion.frame_start)]
     actor["observations"] = [o for o in actor["observations"]
                              if o["source"] != "track" or o["point"] in TRACKED]
     actor["track_points"] = list(TRACKED)
@@ -152,9 +162,10 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             "status": status}
 
 
-def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=None, floor="lowest"):
+def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=None, floor="lowest",
+               hands=False):
     motion = load(name, quick, contacts, floor)
-    capture, truth, kr = scene(motion, seed=seed, estimated=estimated)
+    capture, truth, kr = scene(motion, seed=seed, estimated=estimated, hands=hands)
     keys = np.array(capture.actors[0].keyframes)
     frames = np.arange(keys[0], keys[-1] + 1)
     mass = capture.actors[0].mass_kg
@@ -184,7 +195,7 @@ def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=No
     if not estimated:
         # the same method on exact tracks: how near a motion that obeys the physics model can
         # come to this recording (its own flight |a-g| is in the "recording" row)
-        cap0, _, kr0 = scene(motion, seed=seed, track_noise_px=0.0)
+        cap0, _, kr0 = scene(motion, seed=seed, track_noise_px=0.0, hands=hands)
         t0 = time.perf_counter()
         res = interpolate(cap0, kr0, Log(), pr.Settings(**over))
         a = res.actors[0]
@@ -300,6 +311,9 @@ def main(argv=None):
     ap.add_argument("--estimated-keys", action="store_true",
                     help="table 1 with the keyframe stage's key poses (keyframe annotations with "
                          "2 px noise) instead of the true ones: the whole pipeline after tracking")
+    ap.add_argument("--hand-contacts", action="store_true",
+                    help="mark the hands resting on the floor (wrists within 10 cm of it and still) as "
+                         "fixed contacts, as a user marks a cartwheel's (--motions cartwheel)")
     args = ap.parse_args(argv)
     overrides = settings_overrides(args)
     if overrides is None:
@@ -314,7 +328,7 @@ def main(argv=None):
         results = {}
         for name in args.motions.split(","):
             results[name] = run_motion(name, args.quick, overrides, args.estimated_keys, seed,
-                                       contact_options(args), args.floor)
+                                       contact_options(args), args.floor, args.hand_contacts)
             full.setdefault(name, []).append(results[name][1]["full"]["err_cm"])
         print_table(results)
     if len(args.seeds) > 1:

@@ -39,6 +39,7 @@ from ..skeleton import rotations as rot
 from ..skeleton.kinematics import root_rotation
 from . import framemodel
 from .force_spikes import force_spikes
+from .image_agreement import disagreements
 from .weight_balance import WEIGHT_BALANCE_TOL, balance_diagnostics
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
@@ -184,6 +185,8 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
                     f"{result.diagnostics['contact_force_spike_bw_max']:.1f} body weights in single frames "
                     f"({shown}), next to contact changes: those frames' forces and torques are not "
                     f"estimates to rely on; for smooth forces {smooth}")
+    for far in result.diagnostics["image_disagreement"]:
+        log.warning(_disagreement_message(name, far, prob.settings.noise_px))
     carried, needed = (result.diagnostics[k] for k in ("contact_force_weight_carried",
                                                        "contact_force_weight_needed"))
     if physics and carried is not None and abs(carried - needed) > WEIGHT_BALANCE_TOL:
@@ -215,6 +218,26 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
 
 
 # ---------------------------------------------------------------------------
+
+def _disagreement_message(name, far, noise_px):
+    """The warning for one ``image_agreement.disagreements`` item."""
+    a, b = far["stretch"]
+    head = (f"actor {name!r}: frames {a}..{b}: the motion misses the images: over frames "
+            f"{far['frames'][0]}..{far['frames'][1]} a quarter of the points lie "
+            f"{far['reprojection_px_p75']:.1f} px or more from where the images put them (about "
+            f"{noise_px:g} px expected). Physics and the images disagree there, and the motion there is "
+            "not a reconstruction to rely on. ")
+    if far["airborne"] is not None:
+        c, d = far["airborne"]
+        what = ("frames {c}..{d} have no contact marked, so they are solved as a flight: if hands, knees "
+                "or the body rest on the floor or a support there, mark those contacts (a fixed contact "
+                "for a hand on a support); if the actor is in the air, check the tracks there or add a "
+                "keyframe inside").format(c=c, d=d)
+    else:
+        what = ("Check the contacts there (one missing, or marked longer than the foot stays down) and "
+                "the tracks, or add a keyframe inside")
+    return head + what[0].upper() + what[1:]
+
 
 def _weight_carried(prob, solutions):
     """Body weight the solutions' contact forces carry over the clip, and what their
@@ -527,6 +550,9 @@ def _assemble(prob, solutions, report, key_actor, timings):
                                                    default=0.0),
         "contact_force_spike_frames": spikes,
         "contact_force_spike_bw_max": spike_bw,
+        # segments whose motion the images do not show (image_agreement.py): a missed contact
+        "image_disagreement": disagreements(per_point, prob.frames, [d["frames"] for d in seg_diags],
+                                            prob.touching(), s.noise_px),
         # the body weight the forces carry over the clip, against what its motion needs
         # (weight_balance.py): apart where velocity jumps at keyframes stand in for a push
         **balance_diagnostics(prob.frames, q, prob.lengths, prob.params, prob.mass_kg, prob.dt,

@@ -27,7 +27,7 @@ from ``Motion.frame_start`` (1).  Nothing here imports ``bpy``.
 """
 
 from .motions import GRAVITY, Motion, contact_intervals, procedural_jump, procedural_walk
-from .evaldata import detect_ground_contacts, load_bvh, load_deepmimic
+from .evaldata import detect_ground_contacts, detect_hand_contacts, load_bvh, load_deepmimic
 from .cameras import (CameraTrack, check_in_view, facing_direction, look_at, moving_camera,
                       orbit_camera, pan_tilt_zoom_camera, static_camera)
 from .projection import camera_depths, project, to_camera
@@ -38,7 +38,7 @@ from .lines import wall_edges
 
 __all__ = [
     "GRAVITY", "Motion", "contact_intervals", "procedural_jump", "procedural_walk",
-    "detect_ground_contacts", "load_bvh", "load_deepmimic",
+    "detect_ground_contacts", "detect_hand_contacts", "load_bvh", "load_deepmimic",
     "CameraTrack", "check_in_view", "facing_direction", "look_at", "moving_camera", "orbit_camera",
     "pan_tilt_zoom_camera", "static_camera",
     "camera_depths", "project", "to_camera",

@@ -209,6 +209,38 @@ def detect_ground_contacts(points, fps, sole_heights, toe_tips=None, height_tol_
     return out
 
 
+def detect_hand_contacts(points, fps, height_tol_m=0.10, speed_tol_mps=0.5, min_duration_s=0.05):
+    """Hands resting on the floor (a cartwheel, a handstand), from the wrists' height and speed.
+
+    A wrist is in contact while it is within ``height_tol_m`` of the floor (``z = 0``;
+    a palm flat on the floor puts the wrist joint 4-6 cm up in DeepMimic's cartwheel)
+    and moves slower than ``speed_tol_mps``; runs shorter than ``min_duration_s`` are
+    dropped.  The capture marks them as ``"fixed"`` contacts: the spec's ground
+    contacts are the feet's.
+
+    Parameters
+    ----------
+    points : ndarray, shape (F, 18, 3)
+        World points (m), floor at z = 0.
+    fps : float
+
+    Returns
+    -------
+    dict of str to ndarray of bool, shape (F,)
+        ``"wrist.L"``, ``"wrist.R"``.
+    """
+    points = np.asarray(points, float)
+    if points.ndim != 3 or points.shape[1:] != (len(names.POINTS), 3):
+        raise ValueError(f"points: expected shape (F, {len(names.POINTS)}, 3), got {points.shape}")
+    n_min = max(1, int(round(min_duration_s * fps)))
+    out = {}
+    for p in ("wrist.L", "wrist.R"):
+        x = points[:, _P[p]]
+        speed = np.linalg.norm(np.gradient(x, axis=0), axis=1) * fps
+        out[p] = _remove_short((x[:, 2] < height_tol_m) & (speed < speed_tol_mps), n_min)
+    return out
+
+
 def _remove_short(mask, n_min):
     """Clear runs of True shorter than n_min frames."""
     m = mask.copy()

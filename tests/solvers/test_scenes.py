@@ -501,6 +501,25 @@ def test_contacts_above_the_stance_level_end_where_the_heel_lifts():
     assert not detect_ground_contacts(pts, 30.0, sole, height_tol_m=0.015, above_stance=True)["toe.L"].any()
 
 
+def test_a_hand_resting_on_the_floor_is_a_contact_and_a_hand_sweeping_past_is_not():
+    from solvers.scenes import detect_hand_contacts
+    F = 40
+    pts = np.zeros((F, len(names.POINTS), 3))
+    pts[..., 2] = 1.0
+    pts[:, P["wrist.L"], 2] = np.r_[np.linspace(1.0, 0.05, 10), np.full(10, 0.05), np.linspace(0.05, 1.0, 20)]
+    pts[:, P["wrist.R"], 2] = 0.05                        # low all along, but sweeping at 1.5 m/s
+    pts[:, P["wrist.R"], 0] = 0.05 * np.arange(F)
+    hands = detect_hand_contacts(pts, 30.0)
+    on = np.flatnonzero(hands["wrist.L"])
+    assert on.min() >= 9 and on.max() <= 20 and len(on) >= 10
+    assert not hands["wrist.R"].any()
+    pts[10:12, P["wrist.R"], 0] = pts[9, P["wrist.R"], 0]   # a pause of one frame: under 0.05 s
+    assert not detect_hand_contacts(pts, 30.0)["wrist.R"].any()
+    assert np.flatnonzero(detect_hand_contacts(pts, 30.0, min_duration_s=0.0)["wrist.R"]).tolist() == [10]
+    with pytest.raises(ValueError, match="points"):
+        detect_hand_contacts(pts[:, :5], 30.0)
+
+
 def test_the_flat_floor_is_where_the_feet_stand_not_under_a_dip():
     # Both feet flat 0.6 cm above their soles, the left one dipping 1.5 cm for
     # ten frames (markers slipping): "lowest" puts the floor under the dip,
