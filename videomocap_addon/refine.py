@@ -349,6 +349,12 @@ def merge_segment(previous, segment_result, actor_name, segment):
         kept = [d for d in (old.diagnostics.get("segments") or [])
                 if span(d) and not (segment.lo <= span(d)[0] and span(d)[1] <= segment.hi)]
         diagnostics["segments"] = sorted(kept + inside, key=lambda d: span(d)[0])
+        # so do the segments whose motion the images do not show
+        far_kept = [d for d in (old.diagnostics.get("image_disagreement") or [])
+                    if span(d) and not (segment.lo <= span(d)[0] and span(d)[1] <= segment.hi)]
+        far_new = [d for d in (new.diagnostics.get("image_disagreement") or []) if span(d)]
+        if far_kept or far_new or "image_disagreement" in old.diagnostics:
+            diagnostics["image_disagreement"] = sorted(far_kept + far_new, key=lambda d: span(d)[0])
     diagnostics["status"] = new.diagnostics.get("status", formats.CONVERGED)
     diagnostics["message"] = f"{segment.label} re-solved" + (
         f"; {new.diagnostics['message']}" if new.diagnostics.get("message") else "")

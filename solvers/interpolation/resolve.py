@@ -389,7 +389,7 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
         The range is outside the keyframes, or the previous result cannot seed it.
     Cancelled
     """
-    from .pipeline import _assemble
+    from .pipeline import _assemble, _disagreement_message
     from .resimulate import resimulate
 
     t0 = time.perf_counter()
@@ -485,6 +485,8 @@ def resolve_actor(capture, previous, name, lo, hi, log, settings=None, physics=T
     d.pop("velocity_pass", None)
     d.update(balance_diagnostics(merged.frames, _dofs(merged, name), prob.lengths, prob.params, prob.mass_kg,
                                  prob.dt, keys, merged.contact_forces, G))
+    for far in part.diagnostics.get("image_disagreement") or []:
+        log.warning(_disagreement_message(name, far, sub.settings.noise_px))
     if d["status"] == CONVERGED:
         log.info(f"actor {name!r}: frames {a}..{b} re-solved ({n_seg} segment(s), "
                  f"{sum(s.iterations for s in solutions)} iterations), bone lengths held; "
@@ -610,6 +612,12 @@ def merge_frames(prev, part, replaced, seconds, span):
             if isinstance(s, dict) and not (a <= s.get("frames", [0, 0])[0] and s.get("frames", [0, 0])[1] <= b)]
     segs += list(d_new.get("segments") or [])
     d["segments"] = sorted(segs, key=lambda s: s.get("frames", [0])[0])
+    # segments whose motion the images do not show (image_agreement.py) follow their segments
+    if "image_disagreement" in d_old or "image_disagreement" in d_new:
+        far = [x for x in d_old.get("image_disagreement") or []
+               if isinstance(x, dict) and not (a <= x.get("frames", [0, 0])[0] and x.get("frames", [0, 0])[1] <= b)]
+        far += list(d_new.get("image_disagreement") or [])
+        d["image_disagreement"] = sorted(far, key=lambda x: x.get("frames", [0])[0])
     for key in ("root_residual_force_N_max", "root_residual_torque_Nm_max",
                 "velocity_jump_at_keyframes_max", "root_velocity_jump_at_keyframes_max",
                 "ground_penetration_mm_max",

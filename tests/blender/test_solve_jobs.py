@@ -563,6 +563,14 @@ def test_merge_segment_replaces_only_the_segment():
     merged, _ = refine.merge_segment(previous, segment, ACTOR, seg)
     assert merged.actors[0].diagnostics["segments"] == [old_segs[0], {
         "frames": [10, 20], "iterations": 3, "accel_weight": 600.0}, old_segs[2]]
+    # so do the segments whose motion the images do not show: the span's from the re-solve
+    far = {"frames": [20, 40], "reprojection_px_p75": 12.0, "stretch": [25, 30], "airborne": [26, 29]}
+    previous.actors[0].diagnostics["image_disagreement"] = [
+        {"frames": [10, 20], "reprojection_px_p75": 9.0, "stretch": [12, 14], "airborne": None}, far]
+    segment.actors[0].diagnostics["image_disagreement"] = []
+    merged, _ = refine.merge_segment(previous, segment, ACTOR, seg)
+    assert merged.actors[0].diagnostics["image_disagreement"] == [far]
+    del previous.actors[0].diagnostics["image_disagreement"], segment.actors[0].diagnostics["image_disagreement"]
     # a warm re-solve returns the whole motion with its diagnostics merged by the solver:
     # those are kept (force spikes by frame, drifts per segment), the frames still from the span
     whole = formats.parse_result(_result_doc(range(1, 41), shift=1.0))

@@ -83,3 +83,25 @@ def test_a_missed_contact_is_named_with_its_frames_and_a_clean_solve_says_nothin
     text = next(t for lv, t in log.messages if lv == "WARNING" and "disagree" in t)
     assert f"Frames {lo}..{hi} have no contact marked" in text and "mark those contacts" in text
     assert text in a.diagnostics["warnings"]
+
+
+def test_marking_the_missed_contact_and_re_solving_its_segment_clears_the_warning():
+    """Refinement: the capture with the contacts restored, re-solved over the segment the
+    warning named, from the result that has it; the merged result lists no disagreement."""
+    from solvers.interpolation.pipeline import interpolate
+    from solvers.log import Log
+    doc, capture, truth, kr = make_scene("walk", keyframes=3)
+    cut = parse_capture(_without_contacts(doc, 8, 12))
+    previous, _ = solve(cut, kr)
+    (far,) = previous.actors[0].diagnostics["image_disagreement"]
+    log = Log()
+    new = interpolate(capture, None, log, warm_start=previous, frames=tuple(far["frames"]))
+    a = new.actors[0]
+    assert a.converged, a.diagnostics["message"]
+    assert a.diagnostics["image_disagreement"] == []
+    assert not any("misses the images" in t for _, t in log.messages)
+    # and the other way round: the re-solve of a cut segment warns, and the list has it
+    log = Log()
+    again = interpolate(cut, None, log, warm_start=new, frames=tuple(far["frames"]))
+    assert [x["frames"] for x in again.actors[0].diagnostics["image_disagreement"]] == [far["frames"]]
+    assert any("misses the images" in t for lv, t in log.messages if lv == "WARNING")
