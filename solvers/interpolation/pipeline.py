@@ -40,6 +40,7 @@ from ..skeleton.kinematics import root_rotation
 from . import framemodel
 from .force_spikes import force_spikes
 from .image_agreement import disagreements
+from .turns import choose_turns
 from .weight_balance import WEIGHT_BALANCE_TOL, balance_diagnostics
 from .problem import SOURCES, ProblemError, Settings, build_problem
 from .reference import linear_interpolation
@@ -150,6 +151,12 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
         return _failed_from_keys(capture, keyframe_result, name, e.status, str(e), time.perf_counter() - t0)
     for w in prob.warnings:
         log.warning(f"actor {name!r}: {w}")
+    # which way round the body turns between keyframes: the frames between decide (turns.py)
+    key_q, flipped = choose_turns(prob)
+    prob = replace(prob, key_q=key_q)
+    for a, b, e_near, e_kept in flipped:
+        log.info(f"actor {name!r}: frames {a}..{b}: the body turns the long way round (the tracked frames "
+                 f"reproject {e_kept:.1f} px that way against {e_near:.1f} px the short way)")
     t_build = time.perf_counter() - t0
     if settings.force_rate_weight is None and prob.settings.force_rate_weight > 0:
         log.info(f"actor {name!r} never leaves the ground: its contact forces are kept from jumping "

@@ -209,13 +209,14 @@ def detect_ground_contacts(points, fps, sole_heights, toe_tips=None, height_tol_
     return out
 
 
-def detect_hand_contacts(points, fps, height_tol_m=0.10, speed_tol_mps=0.5, min_duration_s=0.05):
+def detect_hand_contacts(points, fps, height_tol_m=0.10, speed_tol_mps=1.0, min_duration_s=0.05):
     """Hands resting on the floor (a cartwheel, a handstand), from the wrists' height and speed.
 
     A wrist is in contact while it is within ``height_tol_m`` of the floor (``z = 0``;
     a palm flat on the floor puts the wrist joint 4-6 cm up in DeepMimic's cartwheel)
-    and moves slower than ``speed_tol_mps``; runs shorter than ``min_duration_s`` are
-    dropped.  The capture marks them as ``"fixed"`` contacts: the spec's ground
+    and moves slower than ``speed_tol_mps`` (the wrist rolls over the planted palm at
+    0.6-0.9 m/s there, as the ball over the toes: 0.5 m/s split each contact in two);
+    runs shorter than ``min_duration_s`` are dropped.  The capture marks them as ``"fixed"`` contacts: the spec's ground
     contacts are the feet's.
 
     Parameters

@@ -507,8 +507,8 @@ def test_a_hand_resting_on_the_floor_is_a_contact_and_a_hand_sweeping_past_is_no
     pts = np.zeros((F, len(names.POINTS), 3))
     pts[..., 2] = 1.0
     pts[:, P["wrist.L"], 2] = np.r_[np.linspace(1.0, 0.05, 10), np.full(10, 0.05), np.linspace(0.05, 1.0, 20)]
-    pts[:, P["wrist.R"], 2] = 0.05                        # low all along, but sweeping at 1.5 m/s
-    pts[:, P["wrist.R"], 0] = 0.05 * np.arange(F)
+    pts[:, P["wrist.R"], 2] = 0.05                        # low all along, but sweeping at 3 m/s
+    pts[:, P["wrist.R"], 0] = 0.1 * np.arange(F)
     hands = detect_hand_contacts(pts, 30.0)
     on = np.flatnonzero(hands["wrist.L"])
     assert on.min() >= 9 and on.max() <= 20 and len(on) >= 10
