@@ -234,16 +234,14 @@ def _disagreement_message(name, far, noise_px):
             f"{far['reprojection_px_p75']:.1f} px or more from where the images put them (about "
             f"{noise_px:g} px expected). Physics and the images disagree there, and the motion there is "
             "not a reconstruction to rely on. ")
-    if far["airborne"] is not None:
-        c, d = far["airborne"]
-        what = ("frames {c}..{d} have no contact marked, so they are solved as a flight: if hands, knees "
-                "or the body rest on the floor or a support there, mark those contacts (a fixed contact "
-                "for a hand on a support); if the actor is in the air, check the tracks there or add a "
-                "keyframe inside").format(c=c, d=d)
-    else:
-        what = ("Check the contacts there (one missing, or marked longer than the foot stays down) and "
-                "the tracks, or add a keyframe inside")
-    return head + what[0].upper() + what[1:]
+    if far["airborne"] is None:
+        return head + ("Check the contacts there (one missing, or marked longer than the foot stays down) "
+                       "and the tracks, or add a keyframe inside")
+    c, d = far["airborne"]
+    return head + (f"Frames {c}..{d} have no contact marked, so they are solved as a flight: if hands, knees "
+                   "or the body rest on the floor or a support there, mark those contacts (a fixed contact "
+                   "for a hand on a support); if the actor is in the air, check the tracks there or add a "
+                   "keyframe inside")
 
 
 def _weight_carried(prob, solutions):
