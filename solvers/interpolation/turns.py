@@ -37,17 +37,6 @@ def _with_turns(prob, turns):
     return key_q
 
 
-def _frame_px(prob, q):
-    """Mean reprojection (px) of every frame of the motion ``q`` (F, 37); NaN unobserved."""
-    X = forward_kinematics(q, prob.lengths)
-    Xc = np.einsum("kab,kjb->kja", prob.cam_R, X) + prob.cam_t[:, None]
-    uv = prob.cam_f[:, None, None] * Xc[..., :2] / Xc[..., 2:3] + prob.cam_c[:, None]
-    m = (prob.w > 0) & np.isfinite(prob.uv[..., 0])
-    e = np.linalg.norm(uv[:, None] - np.nan_to_num(prob.uv), axis=-1)
-    n = m.sum(axis=(1, 2))
-    return np.where(n > 0, (e * m).sum(axis=(1, 2)) / np.maximum(n, 1), np.nan)
-
-
 def choose_turns(prob):
     """The problem with each key pose's root yaw on the branch the frames between imply.
 
@@ -76,11 +65,11 @@ def choose_turns(prob):
     other[ambiguous] -= np.sign(near[ambiguous]) * TWO_PI
     # each segment's passes start from its own two key poses, so one propagated motion
     # per branch set answers every ambiguous segment at once
+    from .pipeline import _reprojection     # the result's own per-frame figure (pipeline imports us)
     errs = []
     for turns in (near, other):
-        key_q = _with_turns(prob, turns)
-        q = propagated_motion(replace(prob, key_q=key_q))
-        errs.append(_frame_px(prob, q))
+        q = propagated_motion(replace(prob, key_q=_with_turns(prob, turns)))
+        errs.append(_reprojection(prob, forward_kinematics(q, prob.lengths))[1])
     turns, flipped = near.copy(), []
     for s in ambiguous:
         a, b = prob.index(prob.key_frames[s]) + 1, prob.index(prob.key_frames[s + 1])
