@@ -38,7 +38,7 @@ def _with_turns(prob, turns):
 
 
 def choose_turns(prob):
-    """The problem with each key pose's root yaw on the branch the frames between imply.
+    """Each key pose's root yaw on the branch the frames between imply.
 
     Parameters
     ----------
