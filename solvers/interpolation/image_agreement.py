@@ -9,9 +9,10 @@ sign is the reprojection: the 75th percentile over a frame's observed points (tw
 three tracks of eleven on the wrong limb do not move it), averaged over a segment.
 Measured (``benchmarks/interpolation.py``'s scenes, 2 px noise, true and estimated key
 poses): CMU, the jump, the run and the walk 2.8-4.7 px per segment (seeds 0 and 1); the
-cartwheel without its hands 16.1 px (true key poses), with them 4.1 (true) and 9.8
-(estimated: 12.5 cm off); the DeepMimic backflip, whose recorded flight is not
-ballistic (its centre of mass 20 m/s^2 from g), 10.7 px.
+cartwheel without its hands 16.1 px (true key poses), with them marked 4.0 (true) and 4.3
+(estimated; 9.8 while its turn went the wrong way round, ``turns.py``); the DeepMimic
+backflip, whose recorded flight is not ballistic (its centre of mass 20 m/s^2 from g),
+10.7 px.
 """
 
 import numpy as np

@@ -216,8 +216,8 @@ def detect_hand_contacts(points, fps, height_tol_m=0.10, speed_tol_mps=1.0, min_
     a palm flat on the floor puts the wrist joint 4-6 cm up in DeepMimic's cartwheel)
     and moves slower than ``speed_tol_mps`` (the wrist rolls over the planted palm at
     0.6-0.9 m/s there, as the ball over the toes: 0.5 m/s split each contact in two);
-    runs shorter than ``min_duration_s`` are dropped.  The capture marks them as ``"fixed"`` contacts: the spec's ground
-    contacts are the feet's.
+    runs shorter than ``min_duration_s`` are dropped.  The capture marks them as
+    ``"fixed"`` contacts: the spec's ground contacts are the feet's.
 
     Parameters
     ----------
