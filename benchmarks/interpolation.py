@@ -190,7 +190,10 @@ def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=No
         a = res.actors[0]
         d = a.diagnostics
         root = d.get("root_residual_force_N_max")
-        rows[label] = metrics(a.dof_values, truth, lengths, mass, sole, capture, T,
+        # the result's own skeleton: the interpolation may solve the key poses again
+        # (stance_soles.py), with its bone lengths and soles
+        rows[label] = metrics(a.dof_values, truth, np.array([a.bone_lengths_m[b] for b in names.BONES]),
+                              mass, a.extra["sole_heights_m"], capture, T,
                               d["status"], None if root is None else 100.0 * root / (mass * G))
     if not estimated:
         # the same method on exact tracks: how near a motion that obeys the physics model can

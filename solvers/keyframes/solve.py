@@ -31,6 +31,14 @@ _P = names.POINT_INDEX
 # standing height of the default proportions with the default heel (m)
 DEFAULT_STANDING_HEIGHT = standing_height_groups(DEFAULT_GROUP_LENGTHS, SOLE_DEFAULT[0])
 FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than this
+# The images measure the heel's sole when its posterior standard deviation is below this
+# share of the sole prior's; on every benchmark recording it is 1.0-1.5 (not measured).
+SOLE_MEASURED_SHARE = 0.8
+# Warn when one prior sigma of sole (Weights.sole) moves the contacts farther than this
+# along their rays (m): the Rajagopal runner, 11 m from a camera 1.2 m up, 14 cm
+# (26 cm of key-pose error in shoes 3 cm above the default); the benchmarks' other
+# scenes 5-8 cm.
+SOLE_WARN_DEPTH_M = 0.10
 FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
 SCALE_WARN_REL = 0.05
 FULL_FRAME_DIAGONAL_MM = 43.27  # of a 36 x 24 mm frame
@@ -43,7 +51,10 @@ MISS_MIN_PX = 5.0
 GROUND_ROUNDS = 1          # unknown static camera: depth search and sweep again on the fitted ground (docs/design/keyframes.md, "Session 16")
 FIT_ITERATIONS = 40        # Levenberg-Marquardt steps of step 2 (docs/design/keyframes.md, "Solver and speed", "Session 17")
 FIT_BACKTRACK = False      # halve a rejected step before raising the damping (docs/design/keyframes.md)
-FOCAL_INNER_ITERATIONS = 40   # Levenberg-Marquardt steps of each held-focal solve of the focal search
+# Levenberg-Marquardt steps of each held-focal solve of the focal search (exact points only:
+# `_searches_focal`).  At 40 a random scene's toe stopped 3.2 mm along its ray on an AMD host
+# (its image exact to 1e-6 px: a slow direction), 0.03 mm at 80 (session 24).
+FOCAL_INNER_ITERATIONS = 80
 
 
 @dataclass
@@ -408,7 +419,19 @@ def _solve(problem, weights, log, f_start=None):
         v[n_q + L.lengths.start + np.array(HEIGHT_GROUPS)] = glen[HEIGHT_GROUPS] / h
         v[n_q + L.soles.start] = 1.0 / h
         combos["scale"] = v
+    soles_free = bool(problem.ground) and not np.isfinite(problem.sole_heights).any()
+    if soles_free:
+        for i, key in enumerate(("heel", "ball")):
+            combos[key] = np.eye(n_all)[n_q + L.soles.start + i]
     stds = _std_of(res.A, combos, sigma2)
+    if soles_free:
+        sole_std = [float(stds["heel"]), float(stds["ball"])]
+        per_m = _depth_per_sole(problem, X3, R3, t3)
+        diag["sole_std_m"] = sole_std
+        diag["sole_depth_per_m"] = per_m
+        warning = _sole_warning(sole_std, per_m, soles, w.sole)
+        if warning:
+            warnings.append(warning)
     if "focal" in stds:
         rel = float(np.expm1(stds["focal"]))
         diag["focal_rel_std"] = rel
@@ -448,6 +471,44 @@ def _solve(problem, weights, log, f_start=None):
                           "message": ground_info.message}
     return KeyframeSolution(problem.frames.copy(), q, X3, lengths, soles, np.asarray(f3, float).copy(),
                             R3, t3, reproj, diag)
+
+
+def _depth_per_sole(problem, X, R, t):
+    """How far (m) along its viewing ray a ground contact moves per metre of sole
+    height: ``1 / |sin|`` of the ray's angle to the floor, the median over the
+    ground contacts at their keyframes.  The images fix a contact's ray and the
+    contact fixes its height, so the sole decides where on the ray it is: seen at
+    a grazing angle (a camera low and far), by several times its error."""
+    out = []
+    for c in problem.ground:
+        for k in c.keys:
+            C = -R[k].T @ t[k]
+            d = X[k, c.point] - C
+            sz = abs(d[2]) / max(np.linalg.norm(d), 1e-9)
+            out.append(1.0 / max(sz, 1e-3))
+    return float(np.median(out)) if out else float("nan")
+
+
+def _sole_warning(sole_std, per_m, soles, prior_sigma):
+    """The warning when the soles decide the key poses' depth, or None.
+
+    The images measure the heel (the lever: a foot stands on it) when its
+    posterior is narrower than its prior (``SOLE_MEASURED_SHARE``); where they
+    do not, the depth rests on the
+    bare-foot default, which is off by the footwear: the warning says by how
+    much that moves the actor when it exceeds ``SOLE_WARN_DEPTH_M`` per
+    ``prior_sigma`` of sole.
+    """
+    if not np.isfinite(per_m) or sole_std[0] < SOLE_MEASURED_SHARE * prior_sigma:
+        return None
+    if per_m * prior_sigma <= SOLE_WARN_DEPTH_M:
+        return None
+    angle = np.degrees(np.arcsin(1.0 / per_m))
+    return (f"sole heights not measured: the camera sees the feet {angle:.0f} degrees from the floor's "
+            f"plane, so 1 cm of sole height moves the actor {per_m:.0f} cm along the viewing rays, and "
+            f"the key poses' depth rests on the bare-foot estimate (heel {100 * soles[0]:.1f} cm, ball "
+            f"{100 * soles[1]:.1f} cm); if the actor wears shoes, enter the heel and ball heights "
+            "(actor sole_heights_m; in Blender, the actor's Heel and Ball Height)")
 
 
 def _focal_warning(problem, X, R, t, rel, held_px=None):

@@ -25,7 +25,7 @@ from solvers.keyframes.fit import fk_points, fk_with_jacobian
 from solvers.keyframes.pipeline import solve_keyframes
 from solvers.keyframes.problem import BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, build_problem
 from solvers.keyframes.signs import build_points
-from solvers.keyframes.solve import solve_problem
+from solvers.keyframes.solve import SOLE_WARN_DEPTH_M, solve_problem
 from solvers.log import Cancelled, Log
 from solvers.skeleton import (DOF_INDEX, DOF_LOWER, DOF_NAMES, DOF_UPPER, N_DOFS, default_bone_lengths,
                               default_sole_heights, forward_kinematics)
@@ -594,6 +594,40 @@ def test_given_sole_heights_place_an_actor_in_platform_shoes():
         soles[given] = sol.soles
     assert err[False] > 0.10 and err[True] < 0.05
     assert np.abs(soles[True] - [m.sole_heights["ankle"], m.sole_heights["toe"]]).max() < 0.01
+
+
+def test_a_camera_that_sees_the_feet_at_a_grazing_angle_says_the_soles_decide_the_depth():
+    """A walker in shoes 3 cm above the bare-foot estimate, seen from 10 m and 0.9 m up:
+    1 cm of sole moves the feet 12 cm along the rays and the images do not measure the
+    soles, so the key poses land far off and the solve says why and what to enter; with
+    the soles given it does not warn and lands near; from the usual 1.2 m at framing
+    distance the same shoes cost less than the warning's threshold and it stays quiet."""
+    m = scenes.procedural_walk(seed=3)
+    P3 = m.points.copy()
+    P3[..., 2] += 0.03
+    m = dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.03 for k, v in m.sole_heights.items()},
+                            height_m=m.height_m + 0.03)
+    out = {}
+    for far in (True, False):
+        cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0, distance=10.0 if far else None,
+                                   height_m=0.9 if far else 1.2)
+        for given in (False, True):
+            doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static",
+                                             known_focal=True, known_soles=given)
+            sol = solve_problem(build_problem(parse_capture(doc)))
+            G = truth.points[[truth.index(f) for f in sol.frames]]
+            warned = [w for w in sol.diagnostics["warnings"] if w.startswith("sole heights not measured")]
+            out[far, given] = (float(np.linalg.norm(sol.points - G, axis=-1).mean()), warned, sol.diagnostics)
+    err, warned, d = out[True, False]
+    assert len(warned) == 1 and err > 0.12
+    threshold = SOLE_WARN_DEPTH_M / Weights().sole          # metres along the ray per metre of sole
+    assert d["sole_depth_per_m"] > threshold and d["sole_std_m"][0] > 0.8 * Weights().sole
+    per_cm = re.search(r"1 cm of sole height moves the actor (\d+) cm", warned[0])
+    assert per_cm and int(per_cm.group(1)) == round(d["sole_depth_per_m"])
+    assert "sole_heights_m" in warned[0] and "Heel and Ball Height" in warned[0]
+    err_given, warned_given, d_given = out[True, True]
+    assert not warned_given and err_given < 0.5 * err and "sole_depth_per_m" not in d_given
+    assert not out[False, False][1] and out[False, False][2]["sole_depth_per_m"] < threshold
 
 
 def test_a_keyframe_far_off_its_annotations_is_reported():
