@@ -190,8 +190,8 @@ def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=No
         a = res.actors[0]
         d = a.diagnostics
         root = d.get("root_residual_force_N_max")
-        # the result's own skeleton: the interpolation may solve the key poses again
-        # (stance_soles.py), with its bone lengths and soles
+        # the result's own skeleton (bone lengths, soles): the same as the keyframe result's
+        # today, not if a stage ever solves them again (docs/design/patches/stance_soles.patch)
         rows[label] = metrics(a.dof_values, truth, np.array([a.bone_lengths_m[b] for b in names.BONES]),
                               mass, a.extra["sole_heights_m"], capture, T,
                               d["status"], None if root is None else 100.0 * root / (mass * G))

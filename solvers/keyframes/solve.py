@@ -31,6 +31,8 @@ _P = names.POINT_INDEX
 # standing height of the default proportions with the default heel (m)
 DEFAULT_STANDING_HEIGHT = standing_height_groups(DEFAULT_GROUP_LENGTHS, SOLE_DEFAULT[0])
 FOCAL_WARN_REL = 0.05     # warn when the focal length is known to worse than this
+FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
+SCALE_WARN_REL = 0.05
 # The images measure the heel's sole when its posterior standard deviation is below this
 # share of the sole prior's; on every benchmark recording it is 1.0-1.5 (not measured).
 SOLE_MEASURED_SHARE = 0.8
@@ -39,8 +41,6 @@ SOLE_MEASURED_SHARE = 0.8
 # (26 cm of key-pose error in shoes 3 cm above the default); the benchmarks' other
 # scenes 5-8 cm.
 SOLE_WARN_DEPTH_M = 0.10
-FOCAL_BAD_REL = 0.25      # ... and call it unobservable above this
-SCALE_WARN_REL = 0.05
 FULL_FRAME_DIAGONAL_MM = 43.27  # of a 36 x 24 mm frame
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
 MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those with their signs only
@@ -493,11 +493,10 @@ def _sole_warning(sole_std, per_m, soles, prior_sigma):
     """The warning when the soles decide the key poses' depth, or None.
 
     The images measure the heel (the lever: a foot stands on it) when its
-    posterior is narrower than its prior (``SOLE_MEASURED_SHARE``); where they
-    do not, the depth rests on the
-    bare-foot default, which is off by the footwear: the warning says by how
-    much that moves the actor when it exceeds ``SOLE_WARN_DEPTH_M`` per
-    ``prior_sigma`` of sole.
+    posterior is narrower than its prior (``SOLE_MEASURED_SHARE``).  Where they
+    do not, the depth rests on the bare-foot estimate, which footwear puts off:
+    the warning says how far a centimetre of sole moves the actor when one
+    ``prior_sigma`` of sole moves it more than ``SOLE_WARN_DEPTH_M``.
     """
     if not np.isfinite(per_m) or sole_std[0] < SOLE_MEASURED_SHARE * prior_sigma:
         return None
