@@ -116,6 +116,28 @@ def add_actor(clip, name="", mass_kg=None, height_m=None):
     return actor
 
 
+# What shoes add to the bare-foot heel and ball estimates (m): about a trainer's or a
+# running shoe's sole. The OpenSim walker and runner stand 3.2 / 2.4 cm (heel) and 3.0 /
+# 5.7 cm (ball) above the estimate at their heights; given as the estimate + 3 / 2 cm, their key
+# poses came to 3.2 cm (walk, seeds 0-2; 3.2 with their own soles, 6.7 estimated) and 15.1
+# cm (run; 11.3 with their own, 33.0 estimated) (docs/design/keyframes.md, "Session 24").
+SHOE_SOLE_M = {"heel": 0.03, "ball": 0.02}
+FOOTWEAR_HEIGHT_M = 1.75    # the height the estimate is scaled to when the actor's is unknown
+
+
+def footwear_soles(footwear, height_m):
+    """``(heel, ball)`` heights (m) for ``footwear`` ("BARE": 0 and 0, the solve's
+    own bare-foot estimate; "SHOES": that estimate at ``height_m``, or at
+    ``FOOTWEAR_HEIGHT_M`` when 0, plus ``SHOE_SOLE_M``)."""
+    if footwear == "BARE":
+        return 0.0, 0.0
+    if footwear != "SHOES":
+        raise AnnotationError(f"unknown footwear {footwear!r}: expected BARE or SHOES")
+    from ..solvers.skeleton import default_sole_heights
+    bare = default_sole_heights(height_m if height_m > 0 else FOOTWEAR_HEIGHT_M)
+    return bare["ankle"] + SHOE_SOLE_M["heel"], bare["toe"] + SHOE_SOLE_M["ball"]
+
+
 def rename_actor(clip, actor, new_name):
     """Rename an actor and its tracking object together."""
     new_name = _check_new_name(clip, new_name, current=actor.name)

@@ -132,6 +132,9 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         # 0 means "estimate it": say so rather than show a sole 0 m high
         col.prop(actor, "heel_height_m", text="Heel Height" if actor.heel_height_m > 0 else "Heel (auto)")
         col.prop(actor, "ball_height_m", text="Ball Height" if actor.ball_height_m > 0 else "Ball (auto)")
+        row = col.row(align=True)
+        row.operator("videomocap.actor_footwear", text="Bare Feet").footwear = 'BARE'
+        row.operator("videomocap.actor_footwear", text="Shoes").footwear = 'SHOES'
         col.prop(actor, "color")
 
 

@@ -507,7 +507,7 @@ def _sole_warning(sole_std, per_m, soles, prior_sigma):
             f"plane, so 1 cm of sole height moves the actor {per_m:.0f} cm along the viewing rays, and "
             f"the key poses' depth rests on the bare-foot estimate (heel {100 * soles[0]:.1f} cm, ball "
             f"{100 * soles[1]:.1f} cm); if the actor wears shoes, enter the heel and ball heights "
-            "(actor sole_heights_m; in Blender, the actor's Heel and Ball Height)")
+            "(actor sole_heights_m; in Blender, the actor's Heel and Ball Height, or its Shoes button)")
 
 
 def _focal_warning(problem, X, R, t, rel, held_px=None):

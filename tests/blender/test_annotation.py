@@ -520,6 +520,8 @@ def test_every_annotation_operator_undoes_and_redoes(clip, gen, tmp_path):
                lambda c: actors(c) == ["athlete"] or pytest.fail(actors(c)))
     _undo_redo(lambda: ops.actor_rename(*U, name="jumper"),
                lambda c: c.tracking.objects.get("jumper") or pytest.fail("not renamed"))
+    _undo_redo(lambda: ops.actor_footwear(*U, footwear='SHOES'),
+               lambda c: c.videomocap.actors[0].heel_height_m > 0 or pytest.fail("no heel"))
     bpy.context.scene.frame_set(16)
     _undo_redo(lambda: ops.keyframe_toggle(*U), lambda c: None)
     _undo_redo(lambda: ops.place_point(*U, point="knee.L", location=h.gt_marker(gen, 16,
@@ -632,3 +634,24 @@ def test_export_covers_every_annotation_and_the_solvers_read_it(clip, gen, tmp_p
           f"{solved['diagnostics']['reprojection_px_mean']:.2f} px")
     assert solved["frames"][0] == 1 and solved["frames"][-1] == 74
     assert solved["diagnostics"]["reprojection_px_mean"] < 3.0
+
+
+def test_footwear_sets_the_heel_and_ball_heights(clip):
+    """Shoes: the bare-foot estimate at the actor's height plus a trainer's sole (the
+    capture carries Heel and Ball Height as sole_heights_m); at an unknown height the
+    1.75 m estimate; Bare Feet: back to 0, estimated by the solve."""
+    from videomocap.solvers.skeleton import default_sole_heights
+    ann = annotation
+    bpy.ops.videomocap.actor_add(name="runner", mass_kg=70.0, height_m=1.86)
+    actor = clip.videomocap.actors[0]
+    assert bpy.ops.videomocap.actor_footwear(footwear='SHOES') == {'FINISHED'}
+    bare = default_sole_heights(1.86)
+    assert actor.heel_height_m == pytest.approx(bare["ankle"] + ann.SHOE_SOLE_M["heel"], abs=1e-6)
+    assert actor.ball_height_m == pytest.approx(bare["toe"] + ann.SHOE_SOLE_M["ball"], abs=1e-6)
+    assert bpy.ops.videomocap.actor_footwear(footwear='BARE') == {'FINISHED'}
+    assert (actor.heel_height_m, actor.ball_height_m) == (0.0, 0.0)
+    actor.height_m = 0.0
+    assert bpy.ops.videomocap.actor_footwear(footwear='SHOES') == {'FINISHED'}
+    assert actor.heel_height_m == pytest.approx(default_sole_heights(1.75)["ankle"] + 0.03, abs=1e-6)
+    with pytest.raises(ann.AnnotationError, match="unknown footwear"):
+        ann.footwear_soles("SANDALS", 1.8)

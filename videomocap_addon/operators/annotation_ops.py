@@ -152,6 +152,39 @@ class VIDEOMOCAP_OT_actor_rename(_ActorOperator, bpy.types.Operator):
         return {'FINISHED'}
 
 
+class VIDEOMOCAP_OT_actor_footwear(_ActorOperator, bpy.types.Operator):
+    """Set the active actor's Heel and Ball Height for bare feet (0: the solve
+    estimates them) or for shoes (that estimate plus a trainer's sole). Requires a
+    movie clip with an active actor"""
+
+    bl_idname = "videomocap.actor_footwear"
+    bl_label = "Footwear"
+    bl_description = ("Set Heel and Ball Height for the actor's footwear: the feet in contact place "
+                      "the body by them, and the images cannot measure them")
+
+    footwear: EnumProperty(
+        name="Footwear",
+        items=(("BARE", "Bare Feet", "Heel and Ball Height 0: the solve's bare-foot estimate, scaled "
+                                     "with the actor's height"),
+               ("SHOES", "Shoes", "That estimate plus 3 cm at the heel and 2 cm at the ball, about a "
+                                  "trainer's or a running shoe's sole (measure the shoe for heels or "
+                                  "platforms)")),
+        default="SHOES")
+
+    def execute(self, context):
+        actor = ann.active_actor(capture_io.active_clip(context))
+        heel, ball = ann.footwear_soles(self.footwear, actor.height_m)
+        actor.heel_height_m, actor.ball_height_m = heel, ball
+        if self.footwear == "BARE":
+            self.report({'INFO'}, f"{actor.name}: Heel and Ball Height estimated by the solve (bare feet)")
+        else:
+            basis = (f"at {actor.height_m:.2f} m" if actor.height_m > 0 else
+                     f"at {ann.FOOTWEAR_HEIGHT_M:.2f} m: enter the actor's height for a better estimate")
+            self.report({'INFO'}, f"{actor.name}: Heel {100 * heel:.1f} cm, Ball {100 * ball:.1f} cm "
+                                  f"(shoes, {basis})")
+        return {'FINISHED'}
+
+
 class VIDEOMOCAP_OT_actor_remove(_ActorOperator, bpy.types.Operator):
     """Remove the active actor; its tracking object and tracks are kept unless
     asked. Requires a movie clip with an active actor"""
@@ -596,6 +629,7 @@ class VIDEOMOCAP_OT_contacts_reject(_ActorOperator, bpy.types.Operator):
 classes = (
     VIDEOMOCAP_OT_actor_add,
     VIDEOMOCAP_OT_actor_rename,
+    VIDEOMOCAP_OT_actor_footwear,
     VIDEOMOCAP_OT_actor_remove,
     VIDEOMOCAP_OT_item_add,
     VIDEOMOCAP_OT_item_remove,
