@@ -19,6 +19,7 @@ format); :func:`current_clip_frame` converts the scene's current frame.
 """
 
 from ..solvers import names
+from ..solvers.skeleton import default_sole_heights
 from . import conversions as conv
 from .capture_io import tracking_object
 
@@ -133,7 +134,6 @@ def footwear_soles(footwear, height_m):
         return 0.0, 0.0
     if footwear != "SHOES":
         raise AnnotationError(f"unknown footwear {footwear!r}: expected BARE or SHOES")
-    from ..solvers.skeleton import default_sole_heights
     bare = default_sole_heights(height_m if height_m > 0 else FOOTWEAR_HEIGHT_M)
     return bare["ankle"] + SHOE_SOLE_M["heel"], bare["toe"] + SHOE_SOLE_M["ball"]
 
