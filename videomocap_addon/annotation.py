@@ -118,11 +118,13 @@ def add_actor(clip, name="", mass_kg=None, height_m=None):
 
 
 # What shoes add to the bare-foot heel and ball estimates (m): about a trainer's or a
-# running shoe's sole. The OpenSim walker and runner stand 3.2 / 2.4 cm (heel) and 3.0 /
-# 5.7 cm (ball) above the estimate at their heights; given as the estimate + 3 / 2 cm, their key
-# poses came to 3.2 cm (walk, seeds 0-2; 3.2 with their own soles, 6.7 estimated) and 15.1
-# cm (run; 11.3 with their own, 33.0 estimated) (docs/design/keyframes.md, "Session 24").
-SHOE_SOLE_M = {"heel": 0.03, "ball": 0.02}
+# running shoe's sole, under the whole foot. The OpenSim walker and runner stand 3.2 / 2.4 cm
+# (heel) and 3.0 / 5.7 cm (ball) above the estimate at their heights; given as the estimate
+# + 3 / 3 cm, their key poses came to 3.1 cm (walk, seeds 0-2; 3.2 with their own soles, 6.7
+# estimated) and 14.8 cm (run; 11.3 with their own, 33.0 estimated). 3 / 2 cm did as well on
+# the key poses (3.2, 15.1) but left the runner's toes 8 cm above their contact's floor at a
+# toe-off, and the interpolation failed (docs/design/keyframes.md, "Session 24").
+SHOE_SOLE_M = {"heel": 0.03, "ball": 0.03}
 FOOTWEAR_HEIGHT_M = 1.75    # the height the estimate is scaled to when the actor's is unknown
 
 

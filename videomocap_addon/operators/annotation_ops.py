@@ -166,9 +166,8 @@ class VIDEOMOCAP_OT_actor_footwear(_ActorOperator, bpy.types.Operator):
         name="Footwear",
         items=(("BARE", "Bare Feet", "Heel and Ball Height 0: the solve's bare-foot estimate, scaled "
                                      "with the actor's height"),
-               ("SHOES", "Shoes", "That estimate plus 3 cm at the heel and 2 cm at the ball, about a "
-                                  "trainer's or a running shoe's sole (measure the shoe for heels or "
-                                  "platforms)")),
+               ("SHOES", "Shoes", "That estimate plus 3 cm under heel and ball, about a trainer's or "
+                                  "a running shoe's sole (measure the shoe for heels or platforms)")),
         default="SHOES")
 
     def execute(self, context):
