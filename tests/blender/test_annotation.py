@@ -637,9 +637,9 @@ def test_export_covers_every_annotation_and_the_solvers_read_it(clip, gen, tmp_p
 
 
 def test_footwear_sets_the_heel_and_ball_heights(clip):
-    """Shoes: the bare-foot estimate at the actor's height plus a trainer's sole (the
-    capture carries Heel and Ball Height as sole_heights_m); at an unknown height the
-    1.75 m estimate; Bare Feet: back to 0, estimated by the solve."""
+    """Shoes: the bare-foot estimate at the actor's height plus a trainer's sole; at an
+    unknown height the 1.75 m estimate; Bare Feet: back to 0, estimated by the solve; an
+    unknown footwear is refused."""
     from videomocap.solvers.skeleton import default_sole_heights
     ann = annotation
     bpy.ops.videomocap.actor_add(name="runner", mass_kg=70.0, height_m=1.86)
