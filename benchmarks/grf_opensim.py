@@ -6,6 +6,7 @@ or ``$VIDEOMOCAP_EVALDATA``)::
     .venv/bin/python benchmarks/grf_opensim.py [--trial walk|run|all] [--quick]
         [--fps 60] [--camera known|unknown|lines] [--seed 0] [--out DIR]
         [--key-poses hard|refit|soft] [--force-rate W] [--set NAME=VALUE]
+        [--given-soles | --shoes]
 
 For each trial (Gait2354 walking, Rajagopal running; ``solvers.scenes.opensim``):
 
@@ -95,13 +96,16 @@ def contact_keyframes(motion, fraction=KEYFRAME_FRACTION):
 LINE_NOISE_PX = 1.0   # --camera lines: endpoint noise of the marked scene edges
 
 
-def build_capture(motion, camera_mode, seed, given_soles=False):
+def build_capture(motion, camera_mode, seed, given_soles=False, shoes=False):
     cam = static_camera(motion, width=1280, height=720, azimuth_deg=75.0, height_m=1.2)
     keys = contact_keyframes(motion)
     known = camera_mode == "known"
     capture, truth = make_capture(motion, cam, keyframes=keys, noise_px=NOISE_PX, track_noise_px=NOISE_PX,
                                   extrinsics="static" if known else "none", known_focal=known, seed=seed,
                                   known_soles=given_soles)
+    if shoes and not given_soles:    # what the add-on's Shoes and the command line's --shoes say
+        from solvers.skeleton import SHOE_LIFT_M
+        capture["actors"][0]["footwear_lift_m"] = dict(SHOE_LIFT_M)
     if camera_mode == "lines":
         # the focal length and the world's up from two horizontal edges on each of two
         # walls behind the walker, as Focal Length from Lines measures them
@@ -218,7 +222,7 @@ def oracle_rows(motion):
             "fit_mm": model.meta["model_fit_mm"]}
 
 
-def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_soles=False):
+def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_soles=False, shoes=False):
     """Keyframes + physics interpolation, or the reason there is no number.
 
     When only the keyframe stage exists it is still run (its key poses'
@@ -230,7 +234,7 @@ def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_s
 
     if not stages.is_built("keyframes"):
         return {"status": "stage not built yet (keyframes, interpolation)"}
-    capture_doc, truth = build_capture(motion, camera_mode, seed, given_soles)
+    capture_doc, truth = build_capture(motion, camera_mode, seed, given_soles, shoes)
     capture = parse_capture(capture_doc)
     if out_dir:
         from solvers.formats import write_json_atomic
@@ -357,6 +361,9 @@ def main(argv=None):
     p.add_argument("--given-soles", action="store_true",
                    help="give the solve the subject's sole heights (sole_heights_m): the shod runner's "
                         "are far above the anthropometric default")
+    p.add_argument("--shoes", action="store_true",
+                   help="say the subject wears shoes (footwear_lift_m: 3 cm under heel and ball, as the "
+                        "add-on's Shoes and the command line's --shoes)")
     add_settings_options(p, ("hard", "refit", "soft"), "the interpolation")
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
@@ -383,7 +390,8 @@ def main(argv=None):
               f"{oracle['fit_mm'][1]:.1f} mm max; {oracle['seconds']:.1f} s")
         rows.append((trial, motion, "oracle: true 3D motion (m(a_com-g), ID)", oracle))
         rows.append((trial, motion, "keyframes + physics interpolation",
-                     pipeline_row(motion, args.camera, args.seed, args.out, settings, args.given_soles)))
+                     pipeline_row(motion, args.camera, args.seed, args.out, settings, args.given_soles,
+                                  args.shoes)))
     print_grf_table(rows)
     print_moment_table(rows)
     print("\nTargets (issue 5): vertical GRF RMSE <= 8 % BW on walking; the oracle bounds what a "

@@ -114,6 +114,10 @@ def build_parser():
     r.add_argument("-o", "--output", required=True, metavar="RESULT.json")
     r.add_argument("--stage", choices=("keyframes", "all"), default=None,
                    help="keyframes: key poses only; all (default): keyframes and interpolation")
+    r.add_argument("--shoes", action="store_true",
+                   help="the actors wear shoes: their heels and balls stand 3 cm above the bare-foot "
+                        "estimate (a trainer's sole), for every actor whose capture gives neither "
+                        "sole_heights_m nor footwear_lift_m")
     r.add_argument("--mu", type=float, default=None, metavar="MU",
                    help="ground friction coefficient of the physics (default 0.8)")
     r.add_argument("--key-poses", choices=("auto", "hard", "refit", "soft"), default=None,
@@ -430,6 +434,11 @@ def _cmd_reconstruct(args, out, runner):
     from .formats import save_result
 
     capture = _load(args.capture, "capture")
+    if args.shoes:
+        if args.previous is not None:
+            raise _Exit(EXIT_INVALID, "--shoes: not with --from (a re-solve keeps the previous "
+                                      "result's sole heights); run a new reconstruction")
+        capture = _with_shoes(capture, out)
     if args.previous is not None:
         runner.source = args.capture
         _check_output(args.output, args.capture)
@@ -461,6 +470,23 @@ def _cmd_reconstruct(args, out, runner):
     runner.save(names[-1], save_result, args.output, result)
     out.done(f"reconstructed ({', '.join(timings)}): {_summary(result, args.output)}")
     return EXIT_OK
+
+
+def _with_shoes(capture, out):
+    """``capture`` with the shoes' lift for the actors that say nothing of their feet."""
+    import dataclasses
+
+    from .skeleton import SHOE_LIFT_M
+
+    actors = []
+    for a in capture.actors:
+        if a.sole_heights_m or a.footwear_lift_m:
+            out.message("info", f"--shoes: actor {a.name!r} gives its own sole heights or footwear "
+                                f"lift in the capture; those are kept")
+            actors.append(a)
+        else:
+            actors.append(dataclasses.replace(a, footwear_lift_m=dict(SHOE_LIFT_M)))
+    return dataclasses.replace(capture, actors=actors)
 
 
 def _physics_settings(args):

@@ -19,7 +19,7 @@ format); :func:`current_clip_frame` converts the scene's current frame.
 """
 
 from ..solvers import names
-from ..solvers.skeleton import default_sole_heights
+from ..solvers.skeleton import SHOE_LIFT_M
 from . import conversions as conv
 from .capture_io import tracking_object
 
@@ -117,27 +117,16 @@ def add_actor(clip, name="", mass_kg=None, height_m=None):
     return actor
 
 
-# What shoes add to the bare-foot heel and ball estimates (m): about a trainer's or a
-# running shoe's sole, under the whole foot. The OpenSim walker and runner stand 3.2 / 2.4 cm
-# (heel) and 3.0 / 5.7 cm (ball) above the estimate at their heights; given as the estimate
-# + 3 / 3 cm, their key poses came to 3.1 cm (walk, seeds 0-2; 3.2 with their own soles, 6.7
-# estimated) and 14.8 cm (run; 11.3 with their own, 33.0 estimated). 3 / 2 cm did as well on
-# the key poses (3.2, 15.1) but left the runner's toes 8 cm above their contact's floor at a
-# toe-off, and the interpolation failed (docs/design/keyframes.md, "Session 24").
-SHOE_SOLE_M = {"heel": 0.03, "ball": 0.03}
-FOOTWEAR_HEIGHT_M = 1.75    # the height the estimate is scaled to when the actor's is unknown
-
-
-def footwear_soles(footwear, height_m):
-    """``(heel, ball)`` heights (m) for ``footwear`` ("BARE": 0 and 0, the solve's
-    own bare-foot estimate; "SHOES": that estimate at ``height_m``, or at
-    ``FOOTWEAR_HEIGHT_M`` when 0, plus ``SHOE_SOLE_M``)."""
+def footwear_soles(footwear):
+    """``(heel height, ball height, heel lift, ball lift)`` (m) for ``footwear``:
+    "BARE" all 0 (the solve's bare-foot estimate); "SHOES" the heights 0 and the
+    solvers' trainer's lift (``SHOE_LIFT_M``), which the solve adds to that
+    estimate at the actor's solved size."""
     if footwear == "BARE":
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0
     if footwear != "SHOES":
         raise AnnotationError(f"unknown footwear {footwear!r}: expected BARE or SHOES")
-    bare = default_sole_heights(height_m if height_m > 0 else FOOTWEAR_HEIGHT_M)
-    return bare["ankle"] + SHOE_SOLE_M["heel"], bare["toe"] + SHOE_SOLE_M["ball"]
+    return 0.0, 0.0, SHOE_LIFT_M["ankle"], SHOE_LIFT_M["toe"]
 
 
 def rename_actor(clip, actor, new_name):

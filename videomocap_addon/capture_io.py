@@ -136,6 +136,9 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
             item["point"] = c.point
         contacts.append(item)
     soles = {k: float(v) for k, v in (("ankle", actor.heel_height_m), ("toe", actor.ball_height_m)) if v > 0}
+    # a measured height already includes the shoe: its lift is not written beside it
+    lift = {k: float(v) for k, v in (("ankle", actor.heel_lift_m), ("toe", actor.ball_lift_m))
+            if v > 0 and k not in soles}
     doc = {
         "name": actor.name,
         "mass_kg": float(actor.mass_kg),
@@ -150,6 +153,8 @@ def _export_actor(clip, actor, lens, frame_start, frame_end, log):
     }
     if soles:
         doc["sole_heights_m"] = soles
+    if lift:
+        doc["footwear_lift_m"] = lift
     return doc
 
 
@@ -300,6 +305,9 @@ def _write_actor_properties(clip, actor):
     soles = actor.get("sole_heights_m") or {}
     prop.heel_height_m = float(soles.get("ankle") or 0.0)
     prop.ball_height_m = float(soles.get("toe") or 0.0)
+    lift = actor.get("footwear_lift_m") or {}
+    prop.heel_lift_m = float(lift.get("ankle") or 0.0)
+    prop.ball_lift_m = float(lift.get("toe") or 0.0)
     prop.keyframes.clear()
     hints = actor.get("bone_directions") or {}
     for frame in sorted(set(actor.get("keyframes") or []) | {int(f) for f in hints}):

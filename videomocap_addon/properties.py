@@ -113,6 +113,17 @@ class VIDEOMOCAP_PG_actor(bpy.types.PropertyGroup):
                     "on it, footwear included; 0 = estimate it (2 cm for a 1.75 m adult, scaled with "
                     "the height)",
         default=0.0, min=0.0, soft_max=0.1, max=0.4, precision=3, unit='LENGTH')
+    heel_lift_m: FloatProperty(
+        name="Shoe Lift, Heel",
+        description="How far the actor's shoes lift the heel above the bare foot (Shoes sets a "
+                    "trainer's 3 cm); added to the solve's bare-foot estimate while Heel Height is 0, "
+                    "which then scales with the actor's solved size",
+        default=0.0, min=0.0, soft_max=0.1, max=0.2, precision=3, unit='LENGTH')
+    ball_lift_m: FloatProperty(
+        name="Shoe Lift, Ball",
+        description="How far the actor's shoes lift the ball of the foot above the bare foot; added "
+                    "to the solve's estimate while Ball Height is 0",
+        default=0.0, min=0.0, soft_max=0.1, max=0.2, precision=3, unit='LENGTH')
     keyframes: CollectionProperty(type=VIDEOMOCAP_PG_keyframe)
     active_keyframe_index: IntProperty(default=0)
     contacts: CollectionProperty(type=VIDEOMOCAP_PG_contact)

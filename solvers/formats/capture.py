@@ -210,6 +210,11 @@ class Actor(ValueEquality):
         below the ankle point and the ball of the foot's below the toe point as
         the actor stands in the clip, footwear included, when known; None: the
         solvers estimate them from an anthropometric default.
+    footwear_lift_m : dict or None
+        ``{"ankle": m, "toe": m}`` (either key may be absent, never one that
+        ``sole_heights_m`` gives): how far the footwear lifts the heel and the
+        ball above the bare foot; the solvers add it to their anthropometric
+        estimate, which scales with the actor's solved size. None: bare feet.
     """
 
     name: str
@@ -224,6 +229,7 @@ class Actor(ValueEquality):
     annotation_sigma_px: float | None = None
     pose_prior: str | None = None
     sole_heights_m: dict | None = None
+    footwear_lift_m: dict | None = None
 
     @property
     def frames(self):

@@ -88,6 +88,8 @@ def _actor_to_dict(a):
         known["pose_prior"] = str(a.pose_prior)
     if a.sole_heights_m:
         known["sole_heights_m"] = {k: float(v) for k, v in a.sole_heights_m.items()}
+    if a.footwear_lift_m:
+        known["footwear_lift_m"] = {k: float(v) for k, v in a.footwear_lift_m.items()}
     return _merge(known, a.extra)
 
 

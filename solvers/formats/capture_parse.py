@@ -23,10 +23,13 @@ _TOP = ("format", "video", "camera", "actors")
 _VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end")
 _ACTOR = ("name", "mass_kg", "height_m", "keyframes", "observations", "bone_directions",
           "contacts", "track_points", "annotation_sigma_px",
-          "pose_prior", "sole_heights_m")
+          "pose_prior", "sole_heights_m", "footwear_lift_m")
 SOLE_KEYS = ("ankle", "toe")
 # a heel this high is a stilt, not a shoe: a unit mistake (centimetres)
 MAX_SOLE_HEIGHT_M = 0.4
+# footwear lifting a foot more than this above the bare foot is a platform
+# whose heights the user should give outright (sole_heights_m)
+MAX_FOOTWEAR_LIFT_M = 0.2
 POSE_PRIORS = ("learnt", "minimal")
 _FORMATS = {"videomocap.capture/1": "capture", "videomocap.result/1": "result"}
 
@@ -214,8 +217,14 @@ def _parse_actor(value, path, video):
         raise DocumentError(field(path, "pose_prior"),
                             f"expected one of {', '.join(map(show, POSE_PRIORS))}, got {show(prior)}")
     soles = _parse_sole_heights(obj.get("sole_heights_m"), field(path, "sole_heights_m"))
+    lift = _parse_footwear_lift(obj.get("footwear_lift_m"), field(path, "footwear_lift_m"))
+    both = sorted(set(soles or {}) & set(lift or {}))
+    if both:
+        raise DocumentError(field(path, "footwear_lift_m"),
+                            f"{show(both[0])} is given in sole_heights_m too, which already includes the "
+                            f"footwear; give that sole either as a height or as a lift, not both")
     return Actor(name, mass, height, keyframes, obs, dirs, contacts, track, extra_fields(obj, _ACTOR),
-                 annotation_sigma_px=sigma, pose_prior=prior, sole_heights_m=soles)
+                 annotation_sigma_px=sigma, pose_prior=prior, sole_heights_m=soles, footwear_lift_m=lift)
 
 
 def _parse_sole_heights(value, path):
@@ -233,6 +242,25 @@ def _parse_sole_heights(value, path):
         if not 0.0 < h <= MAX_SOLE_HEIGHT_M:
             raise DocumentError(field(path, k), f"expected a height in metres above 0 and at most "
                                 f"{MAX_SOLE_HEIGHT_M:g}, got {show(h)}")
+        out[k] = float(h)
+    return out or None
+
+
+def _parse_footwear_lift(value, path):
+    if value is None:
+        return None
+    obj = get_object(value, path)
+    unknown = sorted(set(obj) - set(SOLE_KEYS))
+    if unknown:
+        raise DocumentError(path, f"unknown key {show(unknown[0])}; expected {' and/or '.join(map(show, SOLE_KEYS))}")
+    out = {}
+    for k in SOLE_KEYS:
+        if obj.get(k) is None:
+            continue
+        h = get_number(obj[k], field(path, k))
+        if not 0.0 <= h <= MAX_FOOTWEAR_LIFT_M:
+            raise DocumentError(field(path, k), f"expected a lift in metres from 0 to "
+                                f"{MAX_FOOTWEAR_LIFT_M:g} (higher footwear: give sole_heights_m), got {show(h)}")
         out[k] = float(h)
     return out or None
 

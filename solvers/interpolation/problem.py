@@ -787,7 +787,7 @@ def _lengths(kr, actor):
     return L
 
 
-def _sole_heights(kr, lengths, height_m):
+def _sole_heights(kr, lengths, height_m, lift=None):
     raw = kr.extra.get("sole_heights_m") if isinstance(kr.extra, dict) else None
     out = {}
     if isinstance(raw, dict):
@@ -803,7 +803,7 @@ def _sole_heights(kr, lengths, height_m):
             height_m = REFERENCE_HEIGHT_M * leg / ref
         default = default_sole_heights(height_m)
         for k in ("ankle", "toe"):
-            out.setdefault(k, default[k])
+            out.setdefault(k, default[k] + (lift or {}).get(k, 0.0))
     return out
 
 
@@ -1147,7 +1147,7 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     if len(frames) < 2:
         raise SolveError(f"actor {actor_name!r}: at least two keyframes are needed")
     fps = float(capture.video.fps)
-    sole = _sole_heights(kr, lengths, actor.height_m)
+    sole = _sole_heights(kr, lengths, actor.height_m, actor.footwear_lift_m)
     mass = float(actor.mass_kg)
     if params is None:
         params = dynamics_link.body_parameters(lengths, mass)

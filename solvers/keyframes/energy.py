@@ -60,11 +60,12 @@ _LOG_DEFAULT_LENGTHS = np.log(DEFAULT_GROUP_LENGTHS)
 _HEIGHT_GROUPS = np.array(HEIGHT_GROUPS)
 
 
-def sole_centre(sole_heights, scale):
+def sole_centre(sole_heights, scale, lift=0.0):
     """Centre (2,) of the heel and ball sole priors (m): the actor's given heights
     (``KeyframeProblem.sole_heights``, NaN where not given), else the anthropometric
-    default at this length scale."""
-    return np.where(np.isfinite(sole_heights), sole_heights, scale * SOLE_DEFAULT)
+    default at ``scale`` plus the footwear's ``lift`` (``KeyframeProblem.sole_lift``),
+    which does not scale with the body."""
+    return np.where(np.isfinite(sole_heights), sole_heights, scale * SOLE_DEFAULT + lift)
 
 
 def standing_height_groups(group_lengths, heel):
@@ -143,9 +144,12 @@ class Energy:
         self.focal0 = focal0
         self.obs_w = np.sqrt(problem.weight) / weights.pixel                  # (K, 18), 0 unobserved
         # soles the user gave (footwear) are held near their values, not the
-        # anthropometric default's
+        # anthropometric default's; so are those the user said shoes lift: the
+        # images do not measure a sole, and a wide prior lets it trade with the
+        # depth and the scale (docs/design/keyframes.md, "Session 25")
         self._sole_given = np.isfinite(problem.sole_heights)
-        self._sole_sigma = np.where(self._sole_given, weights.sole_given, weights.sole)
+        held = self._sole_given | (np.asarray(problem.sole_lift) > 0)
+        self._sole_sigma = np.where(held, weights.sole_given, weights.sole)
         self.uv = np.nan_to_num(problem.uv)
         self.hint = problem.hints.astype(int)                                  # (K, 17)
         sole = np.full((K, 4), -1)
@@ -363,7 +367,7 @@ class Energy:
         loglen = shared[L.lengths]
         soles = shared[L.soles]
         given = self._sole_given
-        sd = sole_centre(self.p.sole_heights, scale)
+        sd = sole_centre(self.p.sole_heights, scale, self.p.sole_lift)
         r = [(loglen - logs - _LOG_DEFAULT_LENGTHS) / w.length_prior,
              (soles - sd) / self._sole_sigma,
              [(logs - self.log_scale0) / self.scale_sigma]]
@@ -386,7 +390,7 @@ class Energy:
             self._prior_jac = self._prior_jacobian_template(len(r))
         J = self._prior_jac.copy()
         row = N_GROUPS
-        J[row:row + 2, L.scale] = np.where(given, 0.0, -sd / self._sole_sigma)
+        J[row:row + 2, L.scale] = np.where(given, 0.0, -scale * SOLE_DEFAULT / self._sole_sigma)
         if self.p.height_m is not None:
             J[row + 3, L.lengths.start + _HEIGHT_GROUPS] = glen[HEIGHT_GROUPS] / w.height
         return r, J

@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import names
 from ..formats import DocumentError
+from ..skeleton import default_sole_heights
 
 __all__ = ["HINT_NONE", "HINT_CHILD_FARTHER", "HINT_CHILD_NEARER", "HINT_PARALLEL", "HINT_CODES",
            "MIN_POINTS", "DEFAULT_ANNOTATION_SIGMA_PX", "GroundContact", "StationaryContact", "DistanceContact",
@@ -119,7 +120,12 @@ class KeyframeProblem:
         ``"learnt"`` or ``"minimal"`` (the actor's ``pose_prior``, default ``"learnt"``).
     sole_heights : ndarray, shape (2,)
         The actor's given heel and ball sole heights (m; ``sole_heights_m``),
-        NaN where not given.
+        NaN where not given; a lifted sole of an actor of given height is
+        given here as the bare-foot default at that height plus its lift.
+    sole_lift : ndarray, shape (2,)
+        How far the actor's footwear lifts the heel and the ball above the
+        bare foot (m; ``footwear_lift_m``), 0 where not given.  Where
+        ``sole_heights`` is NaN it is added to the anthropometric estimate.
     world_up : (ndarray (3,), float) or None
         A static camera of unknown pose: the world's up in camera axes and its
         uncertainty (degrees) when measured (``camera.world_up``).
@@ -144,6 +150,7 @@ class KeyframeProblem:
     annotation_sigma_px: float = 2.0
     pose_prior: str = "learnt"
     sole_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    sole_lift: np.ndarray = field(default_factory=lambda: np.zeros(2))
     world_up: tuple | None = None
 
     @property
@@ -279,6 +286,26 @@ def _contacts(actor, frames, observed, path, warnings):
     return ground, stationary, distance
 
 
+def _soles(actor):
+    """The actor's given sole heights (NaN where not given) and footwear lift (0).
+
+    A lifted sole of an actor whose height is given is held at the bare-foot
+    default at that height plus the lift, as a sole given outright: the solve's
+    own length scale put the recorded runner's heel 0.7 cm lower, and through
+    his grazing view that cost 6 cm (docs/design/keyframes.md, "Session 25").
+    Without a height the lift rides on the solve's scale (``energy.sole_centre``).
+    """
+    keys = ("ankle", "toe")
+    heights = np.array([(actor.sole_heights_m or {}).get(k, np.nan) for k in keys], float)
+    lift = np.array([(actor.footwear_lift_m or {}).get(k, 0.0) for k in keys], float)
+    if actor.height_m is not None:
+        bare = default_sole_heights(float(actor.height_m))
+        for i, k in enumerate(keys):
+            if lift[i] > 0 and not np.isfinite(heights[i]):
+                heights[i] = bare[k] + lift[i]
+    return heights, lift
+
+
 def build_problem(capture, actor_index=0):
     """Return the :class:`KeyframeProblem` of one actor of a capture.
 
@@ -303,6 +330,7 @@ def build_problem(capture, actor_index=0):
     R, t, focal, moving = _camera(capture, frames, warnings)
     ground, stationary, distance = _contacts(actor, frames, weight > 0, path, warnings)
     cam = capture.camera
+    sole_heights, sole_lift = _soles(actor)
     return KeyframeProblem(
         frames=frames, uv=uv, weight=weight, hints=hints, R=R, t=t, focal=focal,
         principal=np.asarray(cam.principal_px, float),
@@ -313,5 +341,5 @@ def build_problem(capture, actor_index=0):
         annotation_sigma_px=(DEFAULT_ANNOTATION_SIGMA_PX if actor.annotation_sigma_px is None
                              else float(actor.annotation_sigma_px)),
         pose_prior=actor.pose_prior or "learnt",
-        sole_heights=np.array([(actor.sole_heights_m or {}).get(k, np.nan) for k in ("ankle", "toe")], float),
+        sole_heights=sole_heights, sole_lift=sole_lift,
         world_up=cam.world_up)

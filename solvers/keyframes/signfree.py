@@ -237,12 +237,12 @@ def solve_sign_free(problem, focal, log_scale0, scale_sigma, weights, noise_px=2
         g[iS] += rs / scale_sigma
         if height is not None:
             Lg = np.exp(logL)
-            heel = sole_centre(problem.sole_heights, np.exp(logs))[0]
+            heel = sole_centre(problem.sole_heights, np.exp(logs), problem.sole_lift)[0]
             rh = (np.sum(Lg[hg]) + heel - height) / w.height
             total += 0.5 * rh * rh
             g[iL[hg]] += rh * Lg[hg] / w.height
             if not heel_given:
-                g[iS] += rh * heel / w.height
+                g[iS] += rh * (heel - problem.sole_lift[0]) / w.height
         return total, g
 
     # keep the line search among sensible depths and lengths

@@ -332,7 +332,7 @@ def _solve(problem, weights, log, f_start=None):
     progress(0.15, "keyframes: depth signs")
     for rnd in range(2):
         L17 = sf.group_lengths[BONE_GROUP]
-        soles0 = sole_centre(problem.sole_heights, np.exp(sf.log_scale))
+        soles0 = sole_centre(problem.sole_heights, np.exp(sf.log_scale), problem.sole_lift)
         choice, Xw, cam_params, ground_info = _initial_poses(
             problem, w, rays, sf.root_depth, L17, soles0, float(np.mean(f_init)), cam,
             previous=None if rnd == 0 else choice.signs)
@@ -419,7 +419,9 @@ def _solve(problem, weights, log, f_start=None):
         v[n_q + L.lengths.start + np.array(HEIGHT_GROUPS)] = glen[HEIGHT_GROUPS] / h
         v[n_q + L.soles.start] = 1.0 / h
         combos["scale"] = v
-    soles_free = bool(problem.ground) and not np.isfinite(problem.sole_heights).any()
+    # soles the user measured are known; a shoe's lift is a guess the images do not check
+    measured = np.isfinite(problem.sole_heights) & ~(problem.sole_lift > 0)
+    soles_free = bool(problem.ground) and not measured.any()
     if soles_free:
         for i, key in enumerate(("heel", "ball")):
             combos[key] = np.eye(n_all)[n_q + L.soles.start + i]
@@ -429,7 +431,8 @@ def _solve(problem, weights, log, f_start=None):
         per_m = _depth_per_sole(problem, X3, R3, t3)
         diag["sole_std_m"] = sole_std
         diag["sole_depth_per_m"] = per_m
-        warning = _sole_warning(sole_std, per_m, soles, w.sole)
+        lifted = bool(np.any(problem.sole_lift > 0))
+        warning = _sole_warning(sole_std, per_m, soles, w.sole_given if lifted else w.sole, w.sole, lifted)
         if warning:
             warnings.append(warning)
     if "focal" in stds:
@@ -489,25 +492,33 @@ def _depth_per_sole(problem, X, R, t):
     return float(np.median(out)) if out else float("nan")
 
 
-def _sole_warning(sole_std, per_m, soles, prior_sigma):
+def _sole_warning(sole_std, per_m, soles, prior_sigma, guess_sigma, lifted=False):
     """The warning when the soles decide the key poses' depth, or None.
 
     The images measure the heel (the lever: a foot stands on it) when its
-    posterior is narrower than its prior (``SOLE_MEASURED_SHARE``).  Where they
-    do not, the depth rests on the bare-foot estimate, which footwear puts off:
-    the warning says how far a centimetre of sole moves the actor when one
-    ``prior_sigma`` of sole moves it more than ``SOLE_WARN_DEPTH_M``.
+    posterior is narrower than its prior, ``prior_sigma`` (``SOLE_MEASURED_SHARE``).
+    Where they do not, the depth rests on an estimate: the bare foot's, which
+    footwear puts off, or (``lifted``) a typical shoe's.  The warning says how far
+    a centimetre of sole moves the actor when ``guess_sigma``, how far such an
+    estimate can be off, moves it more than ``SOLE_WARN_DEPTH_M``; for a shoe it
+    asks for the measured heights.
     """
     if not np.isfinite(per_m) or sole_std[0] < SOLE_MEASURED_SHARE * prior_sigma:
         return None
-    if per_m * prior_sigma <= SOLE_WARN_DEPTH_M:
+    if per_m * guess_sigma <= SOLE_WARN_DEPTH_M:
         return None
     angle = np.degrees(np.arcsin(1.0 / per_m))
-    return (f"sole heights not measured: the camera sees the feet {angle:.0f} degrees from the floor's "
+    head = (f"sole heights not measured: the camera sees the feet {angle:.0f} degrees from the floor's "
             f"plane, so 1 cm of sole height moves the actor {per_m:.0f} cm along the viewing rays, and "
-            f"the key poses' depth rests on the bare-foot estimate (heel {100 * soles[0]:.1f} cm, ball "
-            f"{100 * soles[1]:.1f} cm); if the actor wears shoes, enter the heel and ball heights "
-            "(actor sole_heights_m; in Blender, the actor's Heel and Ball Height, or its Shoes button)")
+            f"the key poses' depth rests on the ")
+    soles_cm = f"(heel {100 * soles[0]:.1f} cm, ball {100 * soles[1]:.1f} cm)"
+    if lifted:
+        return (head + f"estimate for the footwear's lift {soles_cm}; measure the actor's shoes and "
+                "enter the heel and ball heights (actor sole_heights_m; in Blender, the actor's Heel "
+                "and Ball Height)")
+    return (head + f"bare-foot estimate {soles_cm}; if the actor wears shoes, enter the heel and ball "
+            "heights (actor sole_heights_m; in Blender, the actor's Heel and Ball Height, or its Shoes "
+            "button)")
 
 
 def _focal_warning(problem, X, R, t, rel, held_px=None):

@@ -160,6 +160,14 @@ DEFAULT_BONE_LENGTHS_M = {
 # Height of the sole below the ankle (heel) and below the toe point (ball of
 # the foot) for a 1.75 m adult, metres.
 DEFAULT_SOLE_HEIGHTS_M = {"ankle": 0.075, "toe": 0.02}
+# What a trainer's or a running shoe adds under the heel and the ball (m). The OpenSim
+# walker and runner stand 3.2 / 2.4 cm (heel) and 3.0 / 5.7 cm (ball) above the bare-foot
+# default at their heights; given as that default + 3 / 3 cm, their key poses came to
+# 3.1 cm (walk, seeds 0-2; 3.2 with their own soles, 6.7 estimated) and 14.8 cm (run; 11.3
+# with their own, 33.0 estimated). 3 / 2 cm did as well on the key poses but left the
+# runner's toes 8 cm above their floor at a toe-off, and its interpolation failed
+# (docs/design/keyframes.md, "Session 24").
+SHOE_LIFT_M = {"ankle": 0.03, "toe": 0.03}
 
 
 def default_bone_lengths(height_m=REFERENCE_HEIGHT_M):

@@ -521,7 +521,7 @@ def test_every_annotation_operator_undoes_and_redoes(clip, gen, tmp_path):
     _undo_redo(lambda: ops.actor_rename(*U, name="jumper"),
                lambda c: c.tracking.objects.get("jumper") or pytest.fail("not renamed"))
     _undo_redo(lambda: ops.actor_footwear(*U, footwear='SHOES'),
-               lambda c: c.videomocap.actors[0].heel_height_m > 0 or pytest.fail("no heel"))
+               lambda c: c.videomocap.actors[0].heel_lift_m > 0 or pytest.fail("no shoe lift"))
     bpy.context.scene.frame_set(16)
     _undo_redo(lambda: ops.keyframe_toggle(*U), lambda c: None)
     _undo_redo(lambda: ops.place_point(*U, point="knee.L", location=h.gt_marker(gen, 16,
@@ -636,22 +636,36 @@ def test_export_covers_every_annotation_and_the_solvers_read_it(clip, gen, tmp_p
     assert solved["diagnostics"]["reprojection_px_mean"] < 3.0
 
 
-def test_footwear_sets_the_heel_and_ball_heights(clip):
-    """Shoes: the bare-foot estimate at the actor's height plus a trainer's sole; at an
-    unknown height the 1.75 m estimate; Bare Feet: back to 0, estimated by the solve; an
-    unknown footwear is refused."""
-    from videomocap.solvers.skeleton import default_sole_heights
+def test_footwear_sets_the_soles_and_the_capture_says_so(clip):
+    """Shoes: Heel and Ball Height back to auto and the solvers' trainer's lift, which
+    the capture carries as footwear_lift_m (the solve adds it to its estimate at the
+    actor's solved size); a measured Heel Height keeps the heel out of the lift;
+    Bare Feet: all 0, nothing written; an unknown footwear is refused."""
+    from videomocap.solvers.skeleton import SHOE_LIFT_M
     ann = annotation
     bpy.ops.videomocap.actor_add(name="runner", mass_kg=70.0, height_m=1.86)
     actor = clip.videomocap.actors[0]
+    actor.heel_height_m = 0.11
     assert bpy.ops.videomocap.actor_footwear(footwear='SHOES') == {'FINISHED'}
-    bare = default_sole_heights(1.86)
-    assert actor.heel_height_m == pytest.approx(bare["ankle"] + ann.SHOE_SOLE_M["heel"], abs=1e-6)
-    assert actor.ball_height_m == pytest.approx(bare["toe"] + ann.SHOE_SOLE_M["ball"], abs=1e-6)
-    assert bpy.ops.videomocap.actor_footwear(footwear='BARE') == {'FINISHED'}
     assert (actor.heel_height_m, actor.ball_height_m) == (0.0, 0.0)
-    actor.height_m = 0.0
-    assert bpy.ops.videomocap.actor_footwear(footwear='SHOES') == {'FINISHED'}
-    assert actor.heel_height_m == pytest.approx(default_sole_heights(1.75)["ankle"] + 0.03, abs=1e-6)
+    assert (actor.heel_lift_m, actor.ball_lift_m) == pytest.approx((SHOE_LIFT_M["ankle"], SHOE_LIFT_M["toe"]))
+
+    for frame in (1, 10):
+        key = actor.keyframes.add()
+        key.frame = frame
+
+    def exported():
+        return capture_io.export_capture(bpy.context.scene, clip)[0]["actors"][0]
+
+    doc = exported()
+    assert doc["footwear_lift_m"] == pytest.approx(SHOE_LIFT_M) and "sole_heights_m" not in doc
+    actor.heel_height_m = 0.12        # measured: the shoe is in it
+    doc = exported()
+    assert doc["sole_heights_m"] == pytest.approx({"ankle": 0.12})
+    assert doc["footwear_lift_m"] == pytest.approx({"toe": SHOE_LIFT_M["toe"]})
+    assert bpy.ops.videomocap.actor_footwear(footwear='BARE') == {'FINISHED'}
+    assert (actor.heel_height_m, actor.ball_height_m, actor.heel_lift_m, actor.ball_lift_m) == (0, 0, 0, 0)
+    doc = exported()
+    assert "footwear_lift_m" not in doc and "sole_heights_m" not in doc
     with pytest.raises(ann.AnnotationError, match="unknown footwear"):
-        ann.footwear_soles("SANDALS", 1.8)
+        ann.footwear_soles("SANDALS")

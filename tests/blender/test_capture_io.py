@@ -58,7 +58,8 @@ def _actor(rng, name, points, keyframes, mass, height):
         "track_points": [p for p in names.POINTS if p in points],
         "annotation_sigma_px": 1.5,
         "pose_prior": "minimal" if name == "coach" else "learnt",
-        **({} if name == "coach" else {"sole_heights_m": {"ankle": 0.125, "toe": 0.02}}),
+        **({"footwear_lift_m": {"ankle": 0.03, "toe": 0.025}} if name == "coach"
+           else {"sole_heights_m": {"ankle": 0.125, "toe": 0.02}}),
     }
 
 

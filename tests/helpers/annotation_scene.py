@@ -71,7 +71,8 @@ def snapshot(clip):
     for a in data.actors:
         actors.append({
             "name": a.name, "mass": round(a.mass_kg, 4), "height": round(a.height_m, 4),
-            "soles": (round(a.heel_height_m, 4), round(a.ball_height_m, 4)),
+            "soles": (round(a.heel_height_m, 4), round(a.ball_height_m, 4),
+                      round(a.heel_lift_m, 4), round(a.ball_lift_m, 4)),
             "active": (a.active_keyframe_index, a.active_contact_index),
             "color": tuple(round(c, 4) for c in a.color),
             "track_points": sorted(a.track_points),

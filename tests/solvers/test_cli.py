@@ -435,3 +435,45 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
                       (("--loosen", "nan"), "--loosen")):
         status, _, err = main("reconstruct", capture_file, "-o", out, *bad, registry=registry)
         assert status == 2 and assert_one_line(err).count(name) == 1, err
+
+
+# ---------------------------------------------------------------- --shoes, with the real keyframe stage
+
+def test_shoes_lifts_the_soles_of_the_actors_that_say_nothing_of_their_feet(tmp_path):
+    """``--shoes`` on a generated walker in 3 cm shoes: the keyframe stage's heel
+    comes out more than 2 cm above the bare-foot one, both soles within 1 cm of the truth; an actor
+    whose capture gives its own heights keeps them, and the command says so."""
+    import dataclasses
+
+    from solvers import scenes
+
+    m = scenes.procedural_walk(seed=3)
+    P3 = m.points.copy()
+    P3[..., 2] += 0.03
+    m = dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.03 for k, v in m.sole_heights.items()},
+                            height_m=m.height_m + 0.03)
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    doc, _ = scenes.make_capture(m, cam, keyframes=6, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
+    capture = write(tmp_path / "capture.json", doc)
+    soles = {}
+    for shoes in (False, True):
+        out = tmp_path / f"r{int(shoes)}.json"
+        status, _, err = main("reconstruct", capture, "-o", out, "--stage", "keyframes",
+                              *(["--shoes"] if shoes else []))
+        assert status == 0, err
+        got = load_result(out).actors[0].extra["sole_heights_m"]
+        soles[shoes] = np.array([got["ankle"], got["toe"]])
+    assert soles[True][0] - soles[False][0] > 0.02
+    assert np.abs(soles[True] - [m.sole_heights["ankle"], m.sole_heights["toe"]]).max() < 0.01
+    doc["actors"][0]["sole_heights_m"] = {"ankle": 0.09}
+    status, _, err = main("reconstruct", write(tmp_path / "own.json", doc), "-o", tmp_path / "r2.json",
+                          "--stage", "keyframes", "--shoes")
+    assert status == 0 and "--shoes: actor 'walker' gives its own sole heights" in err.replace(
+        f"'{doc['actors'][0]['name']}'", "'walker'"), err
+    assert load_result(tmp_path / "r2.json").actors[0].extra["sole_heights_m"]["ankle"] == pytest.approx(0.09, abs=0.01)
+
+
+def test_shoes_is_refused_on_a_re_solve(tmp_path, capture_file):
+    status, _, err = main("reconstruct", capture_file, "-o", tmp_path / "r.json", "--from", capture_file,
+                          "--frames", "1..5", "--shoes")
+    assert status == 2 and "--shoes: not with --from" in assert_one_line(err), err

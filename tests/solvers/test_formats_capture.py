@@ -153,6 +153,41 @@ def test_bad_sole_heights_name_the_field(value, path, fragment):
     assert e.path == path and fragment in str(e)
 
 
+def test_footwear_lift_is_optional_and_round_trips():
+    d = example_capture_doc()
+    assert parse_capture(d).actors[0].footwear_lift_m is None
+    assert "footwear_lift_m" not in capture_to_dict(parse_capture(d))["actors"][0]
+    actor(d)["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.0}
+    assert parse_capture(d).actors[0].footwear_lift_m == {"ankle": 0.03, "toe": 0.0}
+    assert capture_to_dict(parse_capture(d))["actors"][0]["footwear_lift_m"] == {"ankle": 0.03, "toe": 0.0}
+    actor(d)["footwear_lift_m"] = {"ankle": 0.03}
+    actor(d)["sole_heights_m"] = {"toe": 0.05}      # a measured ball beside a lifted heel
+    a = parse_capture(d).actors[0]
+    assert (a.sole_heights_m, a.footwear_lift_m) == ({"toe": 0.05}, {"ankle": 0.03})
+
+
+@pytest.mark.parametrize("value,path,fragment", [
+    ({"heel": 0.03}, "actors[0].footwear_lift_m", "unknown key \"heel\""),
+    ({"ankle": -0.01}, "actors[0].footwear_lift_m.ankle", "from 0 to 0.2"),
+    ({"toe": 3.0}, "actors[0].footwear_lift_m.toe", "give sole_heights_m"),
+    ({"ankle": "3 cm"}, "actors[0].footwear_lift_m.ankle", "number"),
+    ([0.03, 0.03], "actors[0].footwear_lift_m", "object"),
+])
+def test_bad_footwear_lift_names_the_field(value, path, fragment):
+    d = example_capture_doc()
+    actor(d)["footwear_lift_m"] = value
+    e = error_of(d)
+    assert e.path == path and fragment in str(e)
+
+
+def test_a_sole_given_both_as_a_height_and_as_a_lift_is_refused():
+    d = example_capture_doc()
+    actor(d)["sole_heights_m"] = {"ankle": 0.11}
+    actor(d)["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.03}
+    e = error_of(d)
+    assert e.path == "actors[0].footwear_lift_m" and "\"ankle\" is given in sole_heights_m too" in str(e)
+
+
 def test_world_up_is_optional_and_round_trips():
     d = example_capture_doc()
     d["camera"]["extrinsics"] = None

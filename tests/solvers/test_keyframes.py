@@ -140,12 +140,17 @@ def known_doc(scene):
 # the energy and its derivatives
 
 
-@pytest.mark.parametrize("known_pose,known_focal", [(True, True), (True, False), (False, False)])
-def test_normal_equations_match_finite_differences(scene, known_pose, known_focal):
-    """Gradient of the energy (all terms, both camera kinds) against central differences."""
+@pytest.mark.parametrize("known_pose,known_focal,lift", [(True, True, False), (True, False, False),
+                                                          (False, False, False), (True, True, True)])
+def test_normal_equations_match_finite_differences(scene, known_pose, known_focal, lift):
+    """Gradient of the energy (all terms, both camera kinds, a footwear lift on the
+    soles' prior) against central differences."""
     m, cam, kf = scene
     doc, truth = capture_of(m, cam, kf[:3], noise_px=1.0,
                             extrinsics="static" if known_pose else "none", known_focal=known_focal)
+    if lift:   # without a height, the lifted soles' centre rides on the solve's scale
+        doc["actors"][0]["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.02}
+        doc["actors"][0]["height_m"] = None
     doc["actors"][0]["contacts"] += [
         {"kind": "fixed", "point": "wrist.L", "start": kf[0], "end": kf[2]},
         {"kind": "distance", "points": ["wrist.L", "wrist.R"], "start": kf[0], "end": kf[2]}]
@@ -183,6 +188,11 @@ def test_normal_equations_match_finite_differences(scene, known_pose, known_foca
     num = np.array([(cost(x + h * d) - cost(x - h * d)) / (2 * h) for d in np.eye(len(x))])
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-4 * np.abs(num).max())
     assert np.allclose(A, A.T)
+    # the priors' rows alone: the image rows' gradient would hide an error in them
+    _, Jp = e.prior_terms(s)
+    num_p = np.array([(e.prior_terms(s + h * d, jac=False)[0] - e.prior_terms(s - h * d, jac=False)[0]) / (2 * h)
+                      for d in np.eye(len(s))]).T
+    assert np.allclose(Jp, num_p, rtol=1e-6, atol=1e-6)
     assert np.linalg.eigvalsh(A).min() > -1e-6 * np.abs(A).max()
 
 
@@ -628,6 +638,75 @@ def test_a_camera_that_sees_the_feet_at_a_grazing_angle_says_the_soles_decide_th
     err_given, warned_given, d_given = out[True, True]
     assert not warned_given and err_given < 0.5 * err and "sole_depth_per_m" not in d_given
     assert not out[False, False][1] and out[False, False][2]["sole_depth_per_m"] < threshold
+
+
+def _shod_walker(lift_m=0.03):
+    """The generated walk in shoes ``lift_m`` above the bare-foot soles."""
+    m = scenes.procedural_walk(seed=3)
+    P3 = m.points.copy()
+    P3[..., 2] += lift_m
+    return dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + lift_m for k, v in m.sole_heights.items()},
+                               height_m=m.height_m + lift_m)
+
+
+def test_a_footwear_lift_puts_a_shod_walker_where_his_soles_would():
+    """From the usual camera (1.2 m up at framing distance) a walker in 3 cm shoes
+    is 9 cm off on bare-foot soles and gets no warning (the view does not let one
+    sigma of sole move him 10 cm).  Said to wear shoes (``footwear_lift_m``, no
+    heights measured) the solve lands within 1 cm of his measured soles' result
+    and estimates the soles within 1 cm."""
+    m = _shod_walker()
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    err, soles = {}, {}
+    for variant in ("bare", "lift", "given"):
+        doc, truth = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static",
+                                         known_focal=True, known_soles=variant == "given")
+        if variant == "lift":
+            doc["actors"][0]["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.03}
+        sol = solve_problem(build_problem(parse_capture(doc)))
+        G = truth.points[[truth.index(f) for f in sol.frames]]
+        err[variant] = float(np.linalg.norm(sol.points - G, axis=-1).mean())
+        soles[variant] = sol.soles
+        if variant == "bare":
+            assert not [w for w in sol.diagnostics["warnings"] if w.startswith("sole heights")]
+    true_soles = [m.sole_heights["ankle"], m.sole_heights["toe"]]
+    assert err["bare"] > 0.06 and err["lift"] < err["given"] + 0.01 and err["lift"] < 0.5 * err["bare"]
+    assert np.abs(soles["lift"] - true_soles).max() < 0.01 < np.abs(soles["bare"] - true_soles).max()
+
+
+def test_a_lift_is_held_on_the_bare_foot_default_at_a_given_height():
+    """With the height given, a lifted sole is the bare-foot default at that height
+    plus the lift, held as firmly as a measured one; without it, it is left to the
+    solve's scale (NaN, the lift kept); a measured sole is never lifted."""
+    m = _shod_walker()
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
+    doc, _ = scenes.make_capture(m, cam, keyframes=4, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
+    a = doc["actors"][0]
+    a["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.02}
+    pb = build_problem(parse_capture(doc))
+    bare = default_sole_heights(a["height_m"])
+    assert pb.sole_heights == pytest.approx([bare["ankle"] + 0.03, bare["toe"] + 0.02])
+    assert pb.sole_lift == pytest.approx([0.03, 0.02])
+    a["footwear_lift_m"], a["sole_heights_m"] = {"ankle": 0.03}, {"toe": 0.045}
+    pb = build_problem(parse_capture(doc))
+    assert pb.sole_heights == pytest.approx([bare["ankle"] + 0.03, 0.045]) and pb.sole_lift[1] == 0
+    a["height_m"] = None
+    pb = build_problem(parse_capture(doc))
+    assert np.isnan(pb.sole_heights[0]) and pb.sole_heights[1] == 0.045 and pb.sole_lift[0] == 0.03
+
+
+def test_the_soles_warning_asks_a_shod_actor_for_measured_heights():
+    """Where the soles decide the depth, a footwear lift still leaves them a guess:
+    the warning asks for the measured heel and ball heights, not for Shoes."""
+    m = _shod_walker()
+    cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0, distance=10.0, height_m=0.9)
+    doc, _ = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
+    doc["actors"][0]["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.03}
+    sol = solve_problem(build_problem(parse_capture(doc)))
+    warned = [w for w in sol.diagnostics["warnings"] if w.startswith("sole heights not measured")]
+    assert len(warned) == 1
+    assert "estimate for the footwear's lift" in warned[0] and "measure the actor's shoes" in warned[0]
+    assert "Shoes button" not in warned[0]
 
 
 def test_a_keyframe_far_off_its_annotations_is_reported():

@@ -153,34 +153,33 @@ class VIDEOMOCAP_OT_actor_rename(_ActorOperator, bpy.types.Operator):
 
 
 class VIDEOMOCAP_OT_actor_footwear(_ActorOperator, bpy.types.Operator):
-    """Set the active actor's Heel and Ball Height for bare feet (0: the solve
-    estimates them) or for shoes (that estimate plus a trainer's sole). Requires a
-    movie clip with an active actor"""
+    """Set the active actor's soles for bare feet (Heel and Ball Height 0: the solve
+    estimates them) or for shoes (that estimate plus a trainer's sole, the Shoe
+    Lift). Requires a movie clip with an active actor"""
 
     bl_idname = "videomocap.actor_footwear"
     bl_label = "Footwear"
-    bl_description = ("Set Heel and Ball Height for the actor's footwear: the feet in contact place "
-                      "the body by them, and the images cannot measure them")
+    bl_description = ("Set the actor's soles for its footwear: the feet in contact place the body "
+                      "by them, and the images cannot measure them")
 
     footwear: EnumProperty(
         name="Footwear",
-        items=(("BARE", "Bare Feet", "Heel and Ball Height 0: the solve's bare-foot estimate, scaled "
-                                     "with the actor's height"),
+        items=(("BARE", "Bare Feet", "Heel and Ball Height 0, no Shoe Lift: the solve's bare-foot "
+                                     "estimate, scaled with the actor's size"),
                ("SHOES", "Shoes", "That estimate plus 3 cm under heel and ball, about a trainer's or "
                                   "a running shoe's sole (measure the shoe for heels or platforms)")),
         default="SHOES")
 
     def execute(self, context):
         actor = ann.active_actor(capture_io.active_clip(context))
-        heel, ball = ann.footwear_soles(self.footwear, actor.height_m)
-        actor.heel_height_m, actor.ball_height_m = heel, ball
+        (actor.heel_height_m, actor.ball_height_m,
+         actor.heel_lift_m, actor.ball_lift_m) = ann.footwear_soles(self.footwear)
         if self.footwear == "BARE":
             self.report({'INFO'}, f"{actor.name}: Heel and Ball Height estimated by the solve (bare feet)")
         else:
-            basis = (f"at {actor.height_m:.2f} m" if actor.height_m > 0 else
-                     f"at {ann.FOOTWEAR_HEIGHT_M:.2f} m: enter the actor's height for a better estimate")
-            self.report({'INFO'}, f"{actor.name}: Heel {100 * heel:.1f} cm, Ball {100 * ball:.1f} cm "
-                                  f"(shoes, {basis})")
+            self.report({'INFO'}, f"{actor.name}: Heel and Ball estimated by the solve, "
+                                  f"{100 * actor.heel_lift_m:.1f} / {100 * actor.ball_lift_m:.1f} cm "
+                                  f"above the bare foot (shoes)")
         return {'FINISHED'}
 
 
