@@ -98,13 +98,6 @@ class _ActorPanel(_Panel):
         return super().poll(context) and _active_actor(context) is not None
 
 
-def _sole_label(which, height_m, lift_m):
-    """The Heel / Ball Height field's label: measured, estimated, or estimated in shoes."""
-    if height_m > 0:
-        return f"{which} Height"
-    return f"{which} (auto + shoes)" if lift_m > 0 else f"{which} (auto)"
-
-
 class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
     """Actors: one tracking object each, with mass and height."""
 
@@ -137,8 +130,8 @@ class VIDEOMOCAP_PT_actors(_Panel, bpy.types.Panel):
         col.prop(actor, "annotation_sigma_px")
         col.prop(actor, "pose_prior")
         # 0 means "estimate it": say so rather than show a sole 0 m high
-        col.prop(actor, "heel_height_m", text=_sole_label("Heel", actor.heel_height_m, actor.heel_lift_m))
-        col.prop(actor, "ball_height_m", text=_sole_label("Ball", actor.ball_height_m, actor.ball_lift_m))
+        col.prop(actor, "heel_height_m", text="Heel Height" if actor.heel_height_m > 0 else "Heel (auto)")
+        col.prop(actor, "ball_height_m", text="Ball Height" if actor.ball_height_m > 0 else "Ball (auto)")
         if actor.heel_lift_m > 0 or actor.ball_lift_m > 0:
             col.prop(actor, "heel_lift_m", text="Shoe Lift Heel")
             col.prop(actor, "ball_lift_m", text="Shoe Lift Ball")

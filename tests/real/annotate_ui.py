@@ -392,6 +392,18 @@ def _steps(bpy, checks):
     yield 0.3
     _snap(bpy, "annotate_keyframe.png", checks)
 
+    # -- Shoes: Heel and Ball back to auto, a Shoe Lift the panel shows
+    with _override(bpy):
+        bpy.ops.videomocap.actor_footwear(footwear='SHOES')
+    for _ in range(3):      # the sidebar's panels slide to make room for the two Shoe Lift rows
+        for region in _regions(area):
+            region.tag_redraw()
+        yield 0.4
+    _snap(bpy, "annotate_shoes.png", checks)
+    checks.check("Shoes sets a shoe lift on the estimate",
+                 actor.heel_lift_m > 0 and actor.ball_lift_m > 0 and actor.heel_height_m == 0,
+                 f"lift {actor.heel_lift_m:.3f} / {actor.ball_lift_m:.3f} m")
+
     # -- a keyframe with hidden points, placed from the sidebar's Place Joints
     # button (the operator runs in the sidebar region, the clicks land on the image)
     by_button = next((f for f in truth["keyframes"] if f != KEYFRAME and
@@ -535,6 +547,10 @@ def _steps(bpy, checks):
     with open(capture) as fh:
         doc = json.load(fh)
     a = doc["actors"][0]
+    lift = a.get("footwear_lift_m") or {}
+    checks.check("the capture carries the shoe lift",    # float32 properties
+                 sorted(lift) == ["ankle", "toe"] and all(abs(v - 0.03) < 1e-6 for v in lift.values())
+                 and "sole_heights_m" not in a, str(lift))
     checks.check("the capture carries the measured world up", "world_up" in doc["camera"],
                  str(doc["camera"].get("world_up")))
     checks.check("capture exported", a["keyframes"] == truth["keyframes"] and
@@ -553,7 +569,8 @@ def _steps(bpy, checks):
     n_markers = sum(len(t.markers) for t in obj2.tracks)
     checks.check("save and reload keep the annotation",
                  [k.frame for k in a2.keyframes] == truth["keyframes"] and
-                 len(a2.contacts) == n_contacts and n_markers >= len(a["observations"]),
+                 len(a2.contacts) == n_contacts and n_markers >= len(a["observations"]) and
+                 a2.heel_lift_m > 0,
                  f"{len(a2.keyframes)} keyframes, {len(a2.contacts)} contacts, "
                  f"{n_markers} markers")
     area = _clip_area(bpy)
