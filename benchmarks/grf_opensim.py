@@ -28,7 +28,10 @@ For each trial (Gait2354 walking, Rajagopal running; ``solvers.scenes.opensim``)
 
 Figures: RMSE in % body weight (vertical; horizontal along the direction of
 travel, AP; mediolateral, ML) and Pearson correlation; moments: correlation
-and RMSE (N m, N m/kg).  Windows: walk 0.1-2.4 s (the trial less 0.1 s at
+and RMSE (N m, N m/kg), as computed (table 2b) and low-passed at the cut-off
+the reference's inverse-dynamics setup applies to its coordinates (table 2c:
+6 Hz for the walk, a zero-lag Butterworth over the result's frames): OpenSim's
+moments are those of 6 Hz motion, ours of every frame's.  Windows: walk 0.1-2.4 s (the trial less 0.1 s at
 each end, where filters and differences are one-sided), run 0.6-2.6 s (three
 strides); ``--quick``: walk 0.4-1.6 s (the span of OpenSim's inverse
 dynamics), run 0.83-1.55 s (two steps).
@@ -48,6 +51,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from solvers import names, stages  # noqa: E402
+from solvers.filters import lowpass  # noqa: E402
 from solvers.scenes import make_capture, static_camera  # noqa: E402
 from solvers.scenes import opensim  # noqa: E402
 
@@ -154,8 +158,9 @@ def grf_figures(pred, ref, motion):
     return out
 
 
-def moment_figures(pred, motion, index=slice(None)):
-    """{joint: {side: (corr, rmse N m, rmse N m/kg)}} of predicted torques against OpenSim's."""
+def moment_figures(pred, motion, index=slice(None), lowpass_hz=None):
+    """{joint: {side: (corr, rmse N m, rmse N m/kg)}} of predicted torques against OpenSim's;
+    with ``lowpass_hz`` each predicted series is low-passed first over its finite frames."""
     ref = motion.meta["reference"].moments
     out = {}
     for joint, bone, dof in JOINTS:
@@ -163,7 +168,11 @@ def moment_figures(pred, motion, index=slice(None)):
         for side in ("L", "R"):
             name = f"{bone}.{side}.{dof}"
             r = ref[name][index]
-            p = np.asarray(pred[name])
+            p = np.array(pred[name], float)
+            if lowpass_hz:
+                span = np.flatnonzero(np.isfinite(p))
+                lo, hi = span[0], span[-1] + 1
+                p[lo:hi] = lowpass(p[lo:hi], motion.fps, lowpass_hz)
             ok = np.isfinite(r) & np.isfinite(p)
             e = _rmse(p[ok], r[ok]) if ok.any() else float("nan")
             out[joint][side] = (_corr(p[ok], r[ok]) if ok.sum() > 2 else float("nan"), e, e / motion.mass_kg)
@@ -218,7 +227,9 @@ def oracle_rows(motion):
     if ref.moments:
         torques, _, _ = opensim.oracle_joint_torques(motion, model)
         moments = moment_figures(torques, motion)
-    return {"grf_total": grf, "grf_foot": None, "moments": moments, "seconds": time.perf_counter() - t0,
+        moments_lp = moment_figures(torques, motion, lowpass_hz=motion.meta.get("id_lowpass_hz"))
+    return {"grf_total": grf, "grf_foot": None, "moments": moments,
+            "moments_lowpassed": moments_lp if ref.moments else None, "seconds": time.perf_counter() - t0,
             "fit_mm": model.meta["model_fit_mm"]}
 
 
@@ -287,6 +298,7 @@ def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_s
                     full[idx] = actor.torque(n)
                 pred[n] = full
         row["moments"] = moment_figures(pred, motion)
+        row["moments_lowpassed"] = moment_figures(pred, motion, lowpass_hz=motion.meta.get("id_lowpass_hz"))
     return row
 
 
@@ -323,9 +335,14 @@ def print_grf_table(rows):
         print(line)
 
 
-def print_moment_table(rows):
-    print("\nTable 2b - hip/knee/ankle flexion moments against OpenSim inverse dynamics "
-          "(r, RMSE N m, RMSE N m/kg; left / right)")
+def print_moment_table(rows, key="moments"):
+    if key == "moments":
+        print("\nTable 2b - hip/knee/ankle flexion moments against OpenSim inverse dynamics "
+              "(r, RMSE N m, RMSE N m/kg; left / right)")
+    else:
+        hz = {motion.meta.get("id_lowpass_hz") for _, motion, _, _ in rows} - {None}
+        print(f"\nTable 2c - the same, each moment low-passed at {', '.join(f'{h:g}' for h in sorted(hz))} Hz "
+              "first, as the reference's inverse dynamics filters its coordinates")
     head = (f"{'trial':6} {'method':42} {'joint':6} | {'r L':>5} {'r R':>5} | {'N m L':>6} {'N m R':>6} | "
             f"{'/kg L':>5} {'/kg R':>5}")
     print(head)
@@ -335,7 +352,7 @@ def print_moment_table(rows):
         if row.get("status", "ok") != "ok":
             print(f"{prefix} {'':6} | {row['status']}")
             continue
-        m = row.get("moments")
+        m = row.get(key)
         if m is None:
             why = ("no OpenSim inverse dynamics in the data" if not motion.meta["reference"].moments
                    else "the result has no torques")
@@ -394,6 +411,7 @@ def main(argv=None):
                                   args.shoes)))
     print_grf_table(rows)
     print_moment_table(rows)
+    print_moment_table(rows, "moments_lowpassed")
     print("\nTargets (issue 5): vertical GRF RMSE <= 8 % BW on walking; the oracle bounds what a "
           "reconstruction from these points and this mass model can reach.")
     return 0

@@ -41,13 +41,14 @@ import os
 import numpy as np
 
 from ..solvers import names
+from ..solvers.filters import lowpass
 from ..solvers.formats.atomic import write_text_atomic
 from ..solvers.formats.capture import VIDEO_FIRST_FRAME
 
 __all__ = ["Loads", "OPENSIM_FROM_WORLD", "FOOT_GROUPS", "frame_times", "loads_csv_text",
            "write_loads_csv", "read_loads_csv", "ground_reactions", "joint_moments",
            "storage_text", "write_storage", "read_storage", "external_loads_xml",
-           "write_opensim", "export_bvh"]
+           "write_opensim", "export_bvh", "lowpassed_torques"]
 
 OPENSIM_FROM_WORLD = np.array([[0.0, -1.0, 0.0],
                                [0.0, 0.0, 1.0],
@@ -114,6 +115,34 @@ class Loads:
             force[idx, j], position[idx, j], contact[idx, j] = t.force, t.position, True
         return cls(motion.name, motion.frames, motion.mass_kg, points, force, position, contact,
                    motion.torque_names, motion.torques)
+
+
+def lowpassed_torques(loads, fps, cutoff_hz):
+    """``loads`` with its torques low-passed at ``cutoff_hz`` (zero-lag Butterworth,
+    ``solvers.filters.lowpass``); the forces unchanged.  0 or None: ``loads`` itself.
+
+    The solved torques are each frame's, and OpenSim's inverse dynamics usually
+    filters its coordinates at 6 Hz first: filtered alike, a recorded walk's hip
+    moments correlate 0.71-0.72 with OpenSim's instead of 0.23-0.31
+    (``docs/design/opensim-benchmark.md``).
+
+    Raises
+    ------
+    ValueError
+        A cut-off at or above half the frame rate, frames not consecutive, or too
+        few frames to filter.
+    """
+    if not cutoff_hz:
+        return loads
+    frames = np.asarray(loads.frames)
+    if len(frames) > 1 and np.any(np.diff(frames) != 1):
+        raise ValueError("torque low-pass: the result's frames are not consecutive; export without it")
+    try:
+        torques = lowpass(loads.torques, float(fps), float(cutoff_hz), axis=0)
+    except ValueError as err:
+        raise ValueError(f"torque low-pass: {str(err).partition(': ')[2]}") from None
+    return Loads(loads.actor, loads.frames, loads.mass_kg, loads.points, loads.force, loads.position,
+                 loads.in_contact, loads.torque_names, torques)
 
 
 # ---------------------------------------------------------------- CSV

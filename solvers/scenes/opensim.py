@@ -34,13 +34,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .. import names
+from ..filters import lowpass
 from .evaldata import y_up_to_z_up
 
 __all__ = [
     "OpenSimFormatError", "MarkerData", "PlateData", "GroundReactions", "JointMoments",
     "OpenSimReference", "load_opensim_trc", "load_grf_mot", "load_id_sto", "read_external_loads",
     "load_gait2354_walk", "load_rajagopal_run", "subclip", "model_motion", "oracle_ground_reaction",
-    "oracle_joint_torques", "harrington_hip_centres", "functional_joint", "rigid_fit",
+    "oracle_joint_torques", "harrington_hip_centres", "functional_joint", "rigid_fit", "id_coordinates_lowpass",
     "MOMENT_MAPS", "CONTACT_THRESHOLD_N",
 ]
 
@@ -473,17 +474,20 @@ def _unit(v):
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
-def _lowpass(x, rate_hz, cutoff_hz, axis=0):
-    """Zero-lag 4th-order Butterworth (2nd order run forwards and backwards)."""
-    from scipy.signal import butter, filtfilt
-
-    if cutoff_hz is None:
-        return np.asarray(x, float)
-    if not 0 < cutoff_hz < 0.5 * rate_hz:
-        raise ValueError(f"lowpass_hz: {cutoff_hz} Hz must be between 0 and half the data rate "
-                         f"({0.5 * rate_hz} Hz)")
-    b, a = butter(2, cutoff_hz / (0.5 * rate_hz))
-    return filtfilt(b, a, np.asarray(x, float), axis=axis)
+def id_coordinates_lowpass(setup_path):
+    """The low-pass cut-off (Hz) an OpenSim inverse-dynamics setup file applies to its
+    coordinates before differentiating them (``lowpass_cutoff_frequency_for_coordinates``),
+    or None: the file is absent, or it does not filter (a negative value)."""
+    try:
+        with open(setup_path, "r", encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return None
+    m = re.search(r"<lowpass_cutoff_frequency_for_coordinates>\s*([-+0-9.eE]+)\s*<", text)
+    if m is None:
+        return None
+    hz = float(m.group(1))
+    return hz if hz > 0 else None
 
 
 def rigid_fit(reference, points):
@@ -855,8 +859,8 @@ def _sample_plates(grf, times, cutoff_hz):
     z0 = grf.ground_height_m
     out = {}
     for side, plate in grf.plates.items():
-        f = _lowpass(plate.force, grf.rate_hz, cutoff_hz)
-        m = _lowpass(plate.moment_about_origin(), grf.rate_hz, cutoff_hz)
+        f = lowpass(plate.force, grf.rate_hz, cutoff_hz)
+        m = lowpass(plate.moment_about_origin(), grf.rate_hz, cutoff_hz)
         f = np.stack([np.interp(times, grf.times, f[:, k]) for k in range(3)], axis=1)
         m = np.stack([np.interp(times, grf.times, m[:, k]) for k in range(3)], axis=1)
         loaded = f[:, 2] > CONTACT_THRESHOLD_N
@@ -1109,11 +1113,12 @@ def load_gait2354_walk(evaldata_dir, fps=None, time_range=None, lowpass_hz=6.0, 
     static = load_opensim_trc(os.path.join(d, files[1]))
     grf = load_grf_mot(os.path.join(d, files[2]), os.path.join(d, files[3]))
     moments = load_id_sto(os.path.join(d, files[4]))
-    W = {m: _lowpass(markers[m], markers.rate_hz, lowpass_hz) for m in markers.names}
+    W = {m: lowpass(markers[m], markers.rate_hz, lowpass_hz) for m in markers.names}
     S = {m: np.median(static[m], axis=0) for m in static.names}
     P, info = _gait2354_points(W, S, GAIT2354_HEIGHT_M, grf.ground_height_m)
     meta = {"source": d, "format": "opensim", "model": "gait2354", "lowpass_hz": lowpass_hz,
-            "points": info, "moments_source": moments.source}
+            "points": info, "moments_source": moments.source,
+            "id_lowpass_hz": id_coordinates_lowpass(os.path.join(d, "subject01_Setup_InverseDynamics.xml"))}
     return _build_motion("opensim_gait2354_walk", markers, P, grf, GAIT2354_MASS_KG, GAIT2354_HEIGHT_M,
                          fps, time_range, grf_lowpass_hz, moments, MOMENT_MAPS["gait2354"], meta)
 
@@ -1149,7 +1154,7 @@ def load_rajagopal_run(evaldata_dir, fps=None, time_range=None, lowpass_hz=10.0,
     grf = load_grf_mot(os.path.join(d, files[1]), os.path.join(d, files[2]))
     id_path = os.path.join(d, "inverse_dynamics.sto")
     moments = load_id_sto(id_path) if os.path.exists(id_path) else None
-    W = {m: _lowpass(markers[m], markers.rate_hz, lowpass_hz) for m in markers.names}
+    W = {m: lowpass(markers[m], markers.rate_hz, lowpass_hz) for m in markers.names}
     P, info = _rajagopal_points(W, grf.ground_height_m)
     meta = {"source": d, "format": "opensim", "model": "rajagopal2015", "lowpass_hz": lowpass_hz,
             "points": info, "moments_source": None if moments is None else moments.source}

@@ -141,6 +141,31 @@ def test_opensim_files_parse_back_with_y_up(imported, tmp_path):
             assert all(stem + a in col for a in axes)
 
 
+def test_torques_low_passed_on_request_forces_untouched(imported, tmp_path):
+    """Low-pass Torques: the moments written are the solved ones through a zero-lag
+    4th-order Butterworth (checked against scipy directly); the ground reactions are
+    the same bytes; a cut-off at half the frame rate is refused."""
+    from scipy.signal import butter, filtfilt
+    _activate(bpy.data.objects["athlete"])
+    raw, filt = tmp_path / "raw.mot", tmp_path / "filt.mot"
+    assert bpy.ops.videomocap.export_opensim(filepath=str(raw)) == {"FINISHED"}
+    assert bpy.ops.videomocap.export_opensim(filepath=str(filt), torque_lowpass_hz=6.0) == {"FINISHED"}
+    assert raw.read_text().replace("raw.mot", "") == filt.read_text().replace("filt.mot", "")
+    _, _, a = exports.read_storage(str(tmp_path / "raw_moments.sto"))
+    _, _, b = exports.read_storage(str(tmp_path / "filt_moments.sto"))
+    bb, aa = butter(2, 6.0 / (FPS / 2))
+    assert np.allclose(b[:, 1:], filtfilt(bb, aa, a[:, 1:], axis=0), atol=1e-3)
+    assert np.abs(b[:, 1:] - a[:, 1:]).max() > 0.1
+    csv_path = tmp_path / "filt.csv"
+    assert bpy.ops.videomocap.export_forces_csv(filepath=str(csv_path), torque_lowpass_hz=6.0) == {"FINISHED"}
+    table = exports.read_loads_csv(str(csv_path))
+    first = imported["torques"]["names"][0]
+    assert np.allclose(table[f"{first}_Nm"], b[:, 1], atol=1e-3)
+    with pytest.raises(RuntimeError, match="torque low-pass: 15 Hz must be between 0 and half"):
+        bpy.ops.videomocap.export_opensim(filepath=str(tmp_path / "x.mot"), torque_lowpass_hz=15.0)
+    assert not (tmp_path / "x.mot").exists()
+
+
 def test_axis_conversion_is_a_proper_rotation():
     C = exports.OPENSIM_FROM_WORLD
     assert np.allclose(C @ C.T, np.eye(3)) and np.linalg.det(C) == pytest.approx(1.0)
