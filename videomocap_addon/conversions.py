@@ -21,6 +21,7 @@ aspect (the scene's render size set from the clip, as Set Scene Frames and
 Setup Tracking Scene do).
 """
 
+import math
 from collections import namedtuple
 
 import numpy as np
@@ -156,6 +157,20 @@ def tracking_camera_intrinsics(tracking_camera, width, height):
     _check_square(tracking_camera)
     ppx, ppy = tracking_camera.principal_point_pixels
     return float(tracking_camera.focal_length_pixels), (float(ppx), float(height - ppy))
+
+
+# the diagonal of the 36 x 24 mm frame the "35 mm equivalent" focal length refers to
+FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
+
+
+def focal_px_from_35mm_equivalent(equivalent_mm, width, height):
+    """Focal length (px) of a ``width`` x ``height`` image whose lens is given as a 35 mm
+    equivalent (what phones record): the same diagonal angle of view as that lens on a
+    36 x 24 mm frame, the definition the equivalent uses (CIPA DC-004).  Not the width's:
+    on 16:9 video that would be 4.6 % off."""
+    if not equivalent_mm > 0:
+        raise ValueError(f"35 mm equivalent: expected a positive focal length in mm, got {equivalent_mm!r}")
+    return float(equivalent_mm) * math.hypot(width, height) / FULL_FRAME_DIAGONAL_MM
 
 
 def set_tracking_camera_intrinsics(tracking_camera, focal_px, principal_px, height):

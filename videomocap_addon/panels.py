@@ -304,11 +304,13 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
             col.label(text="Assumed lens: about 40 mm", icon='INFO')
             col.label(text="Set Known Focal if the lens is known,")
             col.label(text="or measure it from Scene Lines below")
+            layout.operator("videomocap.focal_from_equivalent", icon='CAMERA_DATA')
         elif mode == "STATIC_KNOWN":
             col.label(text=f"Focal: {tcam.focal_length:.1f} mm = "
                       f"{tcam.focal_length_pixels:.0f} px")
             col.prop(tcam, "focal_length")
             col.prop(tcam, "sensor_width")
+            layout.operator("videomocap.focal_from_equivalent", icon='CAMERA_DATA')
         if mode in ("STATIC_UNKNOWN_FOCAL", "STATIC_KNOWN"):
             _draw_scene_lines(layout, context, clip)
         if mode in ("STATIC_POSED", "MOVING"):

@@ -221,3 +221,27 @@ def test_a_line_marked_along_the_wrong_direction_is_named_and_sets_nothing(clip,
     _place(clip, "A3", edges_a[2])
     assert bpy.ops.videomocap.focal_from_lines() == {'FINISHED'}
     assert clip.tracking.camera.focal_length_pixels == pytest.approx(float(gen.camera.focal_px[0]), rel=2e-3)
+
+
+def test_focal_from_a_35mm_equivalent_keeps_the_diagonal_angle_of_view(clip):
+    """A phone's 26 mm (35 mm equivalent): the clip's focal length gives the image's
+    diagonal the angle of view 26 mm gives a 36 x 24 mm frame's; Static, Known Focal
+    follows; undo restores both; a solved camera refuses it with the reason."""
+    import math
+    h.start_undo()
+    bpy.ops.ed.undo_push(message="clip loaded")
+    name = clip.name
+    before = clip.tracking.camera.focal_length_pixels
+    assert bpy.ops.videomocap.focal_from_equivalent('EXEC_DEFAULT', True, equivalent_mm=26.0) == {'FINISHED'}
+    tcam = bpy.data.movieclips[name].tracking.camera
+    diag = math.hypot(h.WIDTH, h.HEIGHT)
+    fov = 2 * math.atan(diag / 2 / tcam.focal_length_pixels)
+    assert math.degrees(fov) == pytest.approx(math.degrees(2 * math.atan(math.hypot(36, 24) / 2 / 26.0)), abs=1e-3)
+    assert bpy.context.scene.videomocap.camera_mode == "STATIC_KNOWN"
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    assert bpy.data.movieclips[name].tracking.camera.focal_length_pixels == pytest.approx(before)
+    assert bpy.context.scene.videomocap.camera_mode == "STATIC_UNKNOWN_FOCAL"
+    bpy.context.scene.videomocap.camera_mode = "MOVING"
+    assert not bpy.ops.videomocap.focal_from_equivalent.poll()
+    with pytest.raises(RuntimeError, match="For a static camera"):
+        bpy.ops.videomocap.focal_from_equivalent(equivalent_mm=26.0)

@@ -3,6 +3,8 @@
 * ``videomocap.add_line`` adds a line (two markers of the tracking object
   ``scene_lines.LINES_OBJECT``) of direction A or B at the current frame, to be
   moved onto an edge of the scene.
+* ``videomocap.focal_from_equivalent`` sets the clip's focal length from a 35 mm
+  equivalent (a phone's stated lens), switching to Static, Known Focal.
 * ``videomocap.focal_from_lines`` measures the focal length from the lines
   (``solvers.keyframes.vanishing``) and writes it into the clip's camera
   (Track > Camera), switching Static, Unknown Focal to Static, Known Focal;
@@ -23,7 +25,7 @@ the camera mode (``focal_from_lines``), which on bad lines stay as they were.
 import math
 
 import bpy
-from bpy.props import EnumProperty, IntProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty
 
 from ...solvers.keyframes.vanishing import focal_from_lines, up_tilt_roll
 from .. import annotation as ann
@@ -150,6 +152,59 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
         return {'FINISHED'}
 
 
-classes = (VIDEOMOCAP_OT_add_line, VIDEOMOCAP_OT_focal_from_lines)
+class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
+    """Set the clip's focal length from the lens's 35 mm equivalent (what phones record
+    in the video's metadata and show in their camera app), for a static camera (Static,
+    Known Focal). Requires a movie clip; changes only the clip's focal length and the
+    camera mode"""
+
+    bl_idname = "videomocap.focal_from_equivalent"
+    bl_label = "Focal Length from 35 mm Equivalent"
+    bl_description = ("Use a 35 mm-equivalent focal length (a phone's main camera is 24-28 mm) "
+                      "as the clip's known focal length, converted on the frame's diagonal")
+    bl_options = {'REGISTER', 'UNDO'}
+
+    equivalent_mm: FloatProperty(
+        name="35 mm Equivalent", default=26.0, min=5.0, max=1000.0, precision=1,
+        description="The lens's focal length in 35 mm (full-frame) terms, as the phone or camera "
+                    "states it; its angle of view is taken on the frame's diagonal")
+
+    @classmethod
+    def poll(cls, context):
+        if not super().poll(context):
+            return False
+        if context.scene.videomocap.camera_mode not in STATIC_MODES:
+            cls.poll_message_set("For a static camera: set Camera to Static, Unknown Focal or "
+                                 "Static, Known Focal (a solved or posed camera has its own lens)")
+            return False
+        return True
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        clip = capture_io.active_clip(context)
+        settings = context.scene.videomocap
+        tcam = clip.tracking.camera
+        try:
+            width, height = camera_io.clip_size(clip)
+            focal0, principal = conv.tracking_camera_intrinsics(tcam, width, height)
+            focal = conv.focal_px_from_35mm_equivalent(self.equivalent_mm, width, height)
+        except (camera_io.CameraError, ValueError) as err:
+            self.report({'ERROR'}, str(err))
+            return {'CANCELLED'}
+        conv.set_tracking_camera_intrinsics(tcam, focal, principal, height)
+        was = settings.camera_mode
+        settings.camera_mode = "STATIC_KNOWN"
+        text = (f"{self.equivalent_mm:g} mm equivalent on {width} x {height}: {focal:.0f} px "
+                f"({tcam.focal_length:.1f} mm on the clip's {tcam.sensor_width:g} mm sensor, was "
+                f"{focal0:.0f} px)")
+        if was != "STATIC_KNOWN":
+            text += "; Camera is now Static, Known Focal"
+        self.report({'INFO'}, text)
+        return {'FINISHED'}
+
+
+classes = (VIDEOMOCAP_OT_add_line, VIDEOMOCAP_OT_focal_from_lines, VIDEOMOCAP_OT_focal_from_equivalent)
 
 register, unregister = bpy.utils.register_classes_factory(classes)
