@@ -19,7 +19,7 @@ format); :func:`current_clip_frame` converts the scene's current frame.
 """
 
 from ..solvers import names
-from ..solvers.skeleton import SHOE_LIFT_M
+from ..solvers.skeleton import SHOE_LIFT_M, default_sole_heights
 from . import conversions as conv
 from .capture_io import tracking_object
 
@@ -115,6 +115,15 @@ def add_actor(clip, name="", mass_kg=None, height_m=None):
         actor.height_m = height_m
     clip.videomocap.active_actor_index = len(actors) - 1
     return actor
+
+
+def actor_soles(actor):
+    """The heel and ball heights (m) the actor's settings say, ``{"ankle": m, "toe": m}``:
+    a measured Heel / Ball Height, else the bare-foot default at the actor's height (at
+    the skeleton's reference height while it is unknown) plus its Shoe Lift."""
+    bare = default_sole_heights(actor.height_m) if actor.height_m > 0 else default_sole_heights()
+    return {"ankle": actor.heel_height_m if actor.heel_height_m > 0 else bare["ankle"] + actor.heel_lift_m,
+            "toe": actor.ball_height_m if actor.ball_height_m > 0 else bare["toe"] + actor.ball_lift_m}
 
 
 def footwear_soles(footwear):

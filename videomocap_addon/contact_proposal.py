@@ -139,7 +139,7 @@ def propose_from_image(frames, uv, observed, between=None, low_tol=0.06, still_t
     return _sorted(out)
 
 
-def propose_from_world(frames, points, height_m=None, height_tol=0.04, still_tol=0.04):
+def propose_from_world(frames, points, height_m=None, height_tol=0.04, still_tol=0.04, soles=None):
     """Ground contacts from 3D key poses (world, Z up, ground ``z = 0``).
 
     Parameters
@@ -151,6 +151,10 @@ def propose_from_world(frames, points, height_m=None, height_tol=0.04, still_tol
         The actor's height (scales the default sole heights); None: 1.75 m.
     height_tol, still_tol : float
         Metres.
+    soles : dict or None
+        ``{"ankle": m, "toe": m}``, the actor's heel and ball heights where known
+        (footwear included: a platform sole stands the feet higher than the
+        tolerance); a key absent: the default at ``height_m``.
 
     Returns
     -------
@@ -158,7 +162,7 @@ def propose_from_world(frames, points, height_m=None, height_tol=0.04, still_tol
     """
     frames = np.asarray(frames, int)
     X = np.asarray(points, float)
-    soles = default_sole_heights(height_m or 1.75)
+    soles = {**default_sole_heights(height_m or 1.75), **(soles or {})}
     out = []
     for p in FOOT:
         sole = soles["ankle" if p.startswith("ankle") else "toe"]

@@ -669,3 +669,27 @@ def test_footwear_sets_the_soles_and_the_capture_says_so(clip):
     assert "footwear_lift_m" not in doc and "sole_heights_m" not in doc
     with pytest.raises(ann.AnnotationError, match="unknown footwear"):
         ann.footwear_soles("SANDALS")
+
+
+def test_propose_from_key_poses_on_platform_soles_uses_the_actor_soles(clip, gen):
+    """Key poses of an actor on 6 cm platforms stand the feet 6 cm above the bare-foot
+    default, beyond the proposal's 4 cm: nothing is proposed until the actor's Heel and
+    Ball Height say so (or Shoes and a Shoe Lift that large)."""
+    actor = _import_without_contacts(clip, gen)
+    P = gen.ground_truth.points[0].copy()
+    P[:, 2] += 0.06
+    _posed_armature(actor.name, P)
+    assert bpy.ops.videomocap.contacts_propose(source='RESULT') == {'CANCELLED'}   # none found
+    assert not [c for c in actor.contacts if c.kind == "ground"]
+    truth = gen.motion.sole_heights
+    actor.heel_height_m, actor.ball_height_m = truth["ankle"] + 0.06, truth["toe"] + 0.06
+    assert bpy.ops.videomocap.contacts_propose(source='RESULT') == {'FINISHED'}
+    keys = [k.frame for k in actor.keyframes]
+    assert sorted((c.point, c.start, c.end) for c in actor.contacts) == \
+        sorted((p, keys[0], keys[-1]) for p in names.FOOT_CONTACT_POINTS)
+    assert annotation.actor_soles(actor) == pytest.approx({"ankle": truth["ankle"] + 0.06,
+                                                           "toe": truth["toe"] + 0.06})
+    actor.heel_height_m = actor.ball_height_m = 0.0
+    actor.heel_lift_m = actor.ball_lift_m = 0.05
+    bare = annotation.default_sole_heights(actor.height_m) if actor.height_m > 0 else annotation.default_sole_heights()
+    assert annotation.actor_soles(actor) == pytest.approx({"ankle": bare["ankle"] + 0.05, "toe": bare["toe"] + 0.05})

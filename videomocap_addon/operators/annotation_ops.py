@@ -548,7 +548,8 @@ class VIDEOMOCAP_OT_contacts_propose(_ActorOperator, bpy.types.Operator):
                             "one (Import Result) or propose from the 2D annotation")
                 return {'CANCELLED'}
         if X is not None:
-            found = contact_proposal.propose_from_world(frames, X, actor.height_m or None)
+            found = contact_proposal.propose_from_world(frames, X, actor.height_m or None,
+                                                        soles=ann.actor_soles(actor))
             origin = "the solved key poses"
         else:
             if context.scene.videomocap.camera_mode == "MOVING":
