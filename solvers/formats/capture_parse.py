@@ -228,25 +228,19 @@ def _parse_actor(value, path, video):
 
 
 def _parse_sole_heights(value, path):
-    if value is None:
-        return None
-    obj = get_object(value, path)
-    unknown = sorted(set(obj) - set(SOLE_KEYS))
-    if unknown:
-        raise DocumentError(path, f"unknown key {show(unknown[0])}; expected {' and/or '.join(map(show, SOLE_KEYS))}")
-    out = {}
-    for k in SOLE_KEYS:
-        if obj.get(k) is None:
-            continue
-        h = get_number(obj[k], field(path, k))
-        if not 0.0 < h <= MAX_SOLE_HEIGHT_M:
-            raise DocumentError(field(path, k), f"expected a height in metres above 0 and at most "
-                                f"{MAX_SOLE_HEIGHT_M:g}, got {show(h)}")
-        out[k] = float(h)
-    return out or None
+    return _parse_per_sole(value, path, lambda h: 0.0 < h <= MAX_SOLE_HEIGHT_M,
+                           f"a height in metres above 0 and at most {MAX_SOLE_HEIGHT_M:g}")
 
 
 def _parse_footwear_lift(value, path):
+    return _parse_per_sole(value, path, lambda h: 0.0 <= h <= MAX_FOOTWEAR_LIFT_M,
+                           f"a lift in metres from 0 to {MAX_FOOTWEAR_LIFT_M:g} (higher footwear: "
+                           "give sole_heights_m)")
+
+
+def _parse_per_sole(value, path, valid, expected):
+    """``{"ankle": m, "toe": m}`` (either key optional) with each value ``valid``; None
+    when absent or empty."""
     if value is None:
         return None
     obj = get_object(value, path)
@@ -258,9 +252,8 @@ def _parse_footwear_lift(value, path):
         if obj.get(k) is None:
             continue
         h = get_number(obj[k], field(path, k))
-        if not 0.0 <= h <= MAX_FOOTWEAR_LIFT_M:
-            raise DocumentError(field(path, k), f"expected a lift in metres from 0 to "
-                                f"{MAX_FOOTWEAR_LIFT_M:g} (higher footwear: give sole_heights_m), got {show(h)}")
+        if not valid(h):
+            raise DocumentError(field(path, k), f"expected {expected}, got {show(h)}")
         out[k] = float(h)
     return out or None
 

@@ -15,3 +15,17 @@ def private_function_cache(tmp_path_factory):
         os.environ.pop("VIDEOMOCAP_CACHE_DIR", None)
     else:
         os.environ["VIDEOMOCAP_CACHE_DIR"] = old
+
+
+@pytest.fixture
+def shod_walker():
+    """The generated walk (``procedural_walk(seed=3)``) in shoes 3 cm above the bare-foot soles."""
+    import dataclasses
+
+    from solvers import scenes
+
+    m = scenes.procedural_walk(seed=3)
+    P3 = m.points.copy()
+    P3[..., 2] += 0.03
+    return dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.03 for k, v in m.sole_heights.items()},
+                               height_m=m.height_m + 0.03)

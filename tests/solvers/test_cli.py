@@ -439,19 +439,13 @@ def test_physics_options_reach_the_interpolation_settings(tmp_path, capture_file
 
 # ---------------------------------------------------------------- --shoes, with the real keyframe stage
 
-def test_shoes_lifts_the_soles_of_the_actors_that_say_nothing_of_their_feet(tmp_path):
+def test_shoes_lifts_the_soles_of_the_actors_that_say_nothing_of_their_feet(tmp_path, shod_walker):
     """``--shoes`` on a generated walker in 3 cm shoes: the keyframe stage's heel
     comes out more than 2 cm above the bare-foot one, both soles within 1 cm of the truth; an actor
     whose capture gives its own heights keeps them, and the command says so."""
-    import dataclasses
-
     from solvers import scenes
 
-    m = scenes.procedural_walk(seed=3)
-    P3 = m.points.copy()
-    P3[..., 2] += 0.03
-    m = dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.03 for k, v in m.sole_heights.items()},
-                            height_m=m.height_m + 0.03)
+    m = shod_walker
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
     doc, _ = scenes.make_capture(m, cam, keyframes=6, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
     capture = write(tmp_path / "capture.json", doc)

@@ -606,17 +606,13 @@ def test_given_sole_heights_place_an_actor_in_platform_shoes():
     assert np.abs(soles[True] - [m.sole_heights["ankle"], m.sole_heights["toe"]]).max() < 0.01
 
 
-def test_a_camera_that_sees_the_feet_at_a_grazing_angle_says_the_soles_decide_the_depth():
+def test_a_camera_that_sees_the_feet_at_a_grazing_angle_says_the_soles_decide_the_depth(shod_walker):
     """A walker in shoes 3 cm above the bare-foot estimate, seen from 10 m and 0.9 m up:
     1 cm of sole moves the feet 12 cm along the rays and the images do not measure the
     soles, so the key poses land far off and the solve says why and what to enter; with
     the soles given it does not warn and lands near; from the usual 1.2 m at framing
     distance the same shoes cost less than the warning's threshold and it stays quiet."""
-    m = scenes.procedural_walk(seed=3)
-    P3 = m.points.copy()
-    P3[..., 2] += 0.03
-    m = dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + 0.03 for k, v in m.sole_heights.items()},
-                            height_m=m.height_m + 0.03)
+    m = shod_walker
     out = {}
     for far in (True, False):
         cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0, distance=10.0 if far else None,
@@ -640,22 +636,13 @@ def test_a_camera_that_sees_the_feet_at_a_grazing_angle_says_the_soles_decide_th
     assert not out[False, False][1] and out[False, False][2]["sole_depth_per_m"] < threshold
 
 
-def _shod_walker(lift_m=0.03):
-    """The generated walk in shoes ``lift_m`` above the bare-foot soles."""
-    m = scenes.procedural_walk(seed=3)
-    P3 = m.points.copy()
-    P3[..., 2] += lift_m
-    return dataclasses.replace(m, points=P3, q=None, sole_heights={k: v + lift_m for k, v in m.sole_heights.items()},
-                               height_m=m.height_m + lift_m)
-
-
-def test_a_footwear_lift_puts_a_shod_walker_where_his_soles_would():
+def test_a_footwear_lift_puts_a_shod_walker_where_his_soles_would(shod_walker):
     """From the usual camera (1.2 m up at framing distance) a walker in 3 cm shoes
     is 9 cm off on bare-foot soles and gets no warning (the view does not let one
     sigma of sole move him 10 cm).  Said to wear shoes (``footwear_lift_m``, no
     heights measured) the solve lands within 1 cm of his measured soles' result
     and estimates the soles within 1 cm."""
-    m = _shod_walker()
+    m = shod_walker
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
     err, soles = {}, {}
     for variant in ("bare", "lift", "given"):
@@ -674,11 +661,11 @@ def test_a_footwear_lift_puts_a_shod_walker_where_his_soles_would():
     assert np.abs(soles["lift"] - true_soles).max() < 0.01 < np.abs(soles["bare"] - true_soles).max()
 
 
-def test_a_lift_is_held_on_the_bare_foot_default_at_a_given_height():
+def test_a_lift_is_held_on_the_bare_foot_default_at_a_given_height(shod_walker):
     """With the height given, a lifted sole is the bare-foot default at that height
     plus the lift, held as firmly as a measured one; without it, it is left to the
     solve's scale (NaN, the lift kept); a measured sole is never lifted."""
-    m = _shod_walker()
+    m = shod_walker
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0)
     doc, _ = scenes.make_capture(m, cam, keyframes=4, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
     a = doc["actors"][0]
@@ -695,10 +682,10 @@ def test_a_lift_is_held_on_the_bare_foot_default_at_a_given_height():
     assert np.isnan(pb.sole_heights[0]) and pb.sole_heights[1] == 0.045 and pb.sole_lift[0] == 0.03
 
 
-def test_the_soles_warning_asks_a_shod_actor_for_measured_heights():
+def test_the_soles_warning_asks_a_shod_actor_for_measured_heights(shod_walker):
     """Where the soles decide the depth, a footwear lift still leaves them a guess:
     the warning asks for the measured heel and ball heights, not for Shoes."""
-    m = _shod_walker()
+    m = shod_walker
     cam = scenes.static_camera(m, 1280, 720, azimuth_deg=40.0, distance=10.0, height_m=0.9)
     doc, _ = scenes.make_capture(m, cam, keyframes=8, noise_px=2.0, seed=0, extrinsics="static", known_focal=True)
     doc["actors"][0]["footwear_lift_m"] = {"ankle": 0.03, "toe": 0.03}

@@ -39,6 +39,17 @@ WORLD_UP_MIN_SIGMA_DEG = 0.2
 DISTORTED_ROUNDS = 30        # readings of the lines through a distorted lens, at most
 
 
+def _static_camera_poll(cls, context):
+    """A clip operator's poll for a static camera mode, saying why not."""
+    if not _ClipOperator.poll.__func__(cls, context):
+        return False
+    if context.scene.videomocap.camera_mode not in STATIC_MODES:
+        cls.poll_message_set("For a static camera: set Camera to Static, Unknown Focal or "
+                             "Static, Known Focal (a solved or posed camera has its own lens)")
+        return False
+    return True
+
+
 class VIDEOMOCAP_OT_add_line(_ClipOperator, bpy.types.Operator):
     """Add a scene line of direction A or B at the current frame: two selected markers
     to move onto a straight edge (G). Requires a movie clip; does not change the frame"""
@@ -82,11 +93,7 @@ class VIDEOMOCAP_OT_focal_from_lines(_ClipOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not super().poll(context):
-            return False
-        if context.scene.videomocap.camera_mode not in STATIC_MODES:
-            cls.poll_message_set("For a static camera: set Camera to Static, Unknown Focal or "
-                                 "Static, Known Focal (a solved or posed camera has its own lens)")
+        if not _static_camera_poll(cls, context):
             return False
         clip = capture_io.active_clip(context)
         na, nb = scene_lines.line_counts(clip, ann.current_clip_frame(context.scene, clip))
@@ -162,7 +169,6 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
     bl_label = "Focal Length from 35 mm Equivalent"
     bl_description = ("Use a 35 mm-equivalent focal length (a phone's main camera is 24-28 mm) "
                       "as the clip's known focal length, converted on the frame's diagonal")
-    bl_options = {'REGISTER', 'UNDO'}
 
     equivalent_mm: FloatProperty(
         name="35 mm Equivalent", default=26.0, min=5.0, max=1000.0, precision=1,
@@ -171,13 +177,7 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not super().poll(context):
-            return False
-        if context.scene.videomocap.camera_mode not in STATIC_MODES:
-            cls.poll_message_set("For a static camera: set Camera to Static, Unknown Focal or "
-                                 "Static, Known Focal (a solved or posed camera has its own lens)")
-            return False
-        return True
+        return _static_camera_poll(cls, context)
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
