@@ -549,6 +549,32 @@ class Oracle:
                  for t, _ in ends]
         self.rate_W = self.sp.diags(np.repeat(np.concatenate([pair_w, end_w]), 3), format="csr")
         self.rate_b = np.concatenate([np.zeros(m)] + [F for _, F in ends])
+        share = float(self.s.foot_force_rate_share)
+        if share > 0:
+            self._foot_force_rate(D, share * pair_w)
+
+    def _foot_force_rate(self, D, pair_w):
+        """Each foot's force rate beside the total's (``Settings.foot_force_rate_share``):
+        rows ``6 pair + 3 foot + axis`` of each foot's summed contact force (units of m g)
+        at the frame pair's two frames, appended to ``rate_A`` with ``pair_w`` per pair."""
+        lay, n = self.lay, self.n
+        rows, cols, vals = [], [], []
+        for t in range(n):
+            for sign, pair in ((1.0, t - 1), (-1.0, t)):
+                if not 0 <= pair < n - 1:
+                    continue
+                for k, point in enumerate(framemodel.APPLY_POINTS):
+                    if lay.beta_idx[t, k, 0] < 0:
+                        continue
+                    r0 = 6 * pair + (0 if point.endswith(".L") else 3)
+                    for c in range(3):
+                        rows.extend([r0 + c] * framemodel.N_BASIS)
+                        cols.extend(lay.beta_idx[t, k].tolist())
+                        vals.extend((sign * D[c]).tolist())
+        A = self.sp.csr_matrix((vals, (rows, cols)), shape=(6 * (n - 1), lay.nx))
+        self.rate_A = self.sp.vstack([self.rate_A, A], format="csr")
+        self.rate_W = self.sp.block_diag([self.rate_W, self.sp.diags(np.repeat(pair_w, 6))], format="csr")
+        self.rate_b = np.concatenate([self.rate_b, np.zeros(6 * (n - 1))])
 
     def _linear_terms(self):
         """The quadratic terms ``(A x - b)^T W (A x - b)`` as (A, W, b)."""

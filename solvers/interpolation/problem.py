@@ -63,6 +63,8 @@ ROLL_S = 0.10
 # when it is the foot's pivot there and less than this (m) above its stated sole
 # (_pivot_heights)
 PIVOT_REST_M = 0.01
+# each foot's force rate beside the total's, as a share of its weight (Settings.foot_force_rate_share)
+FOOT_FORCE_RATE_SHARE = 0.1
 # Settings.force_rate_weight's default for an actor that is never in the air (walking,
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
 GROUNDED_FORCE_RATE = 10.0
@@ -150,6 +152,14 @@ class Settings:
         walk 4.72 / 5.39 / 5.58 / 5.74 / 5.87 cm at 0 / 3 / 6 / 10 / 15 (that
         recording loops with a one-frame step of 1.07 body weights, which the
         rate smooths away).
+    foot_force_rate_share : float
+        Each foot's own force rate, as a share of ``force_rate_weight`` (the
+        same integral of each foot's summed contact force, beside the total's):
+        with the total alone the load can jump from one foot to the other in
+        double support, and from heel to ball, at no cost.  On the OpenSim walk
+        (seed 0, `benchmarks/grf_opensim.py`) 0.1 took the per-foot vertical
+        GRF error from 16.8 to 10.8 % body weight and the total's from 6.9 to
+        7.2 (docs/design/opensim-benchmark.md, "Session 25").  0: the total only.
     contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far
@@ -323,6 +333,7 @@ class Settings:
     swing_prior_weight: float = 2.0
     relaxed_accel_factor: float = 1.0
     force_rate_weight: float = None
+    foot_force_rate_share: float = FOOT_FORCE_RATE_SHARE
     contact_soft_ends_s: float = SOFT_ENDS_S
     contact_roll_off_s: float = ROLL_S
     start: str = "auto"
@@ -420,6 +431,8 @@ class Settings:
                   ("swing_prior_weight", self.swing_prior_weight is None or (
                       isinstance(self.swing_prior_weight, (int, float))
                       and 0 <= float(self.swing_prior_weight) < float("inf"))),
+                  ("foot_force_rate_share", isinstance(self.foot_force_rate_share, (int, float))
+                   and 0 <= float(self.foot_force_rate_share) < float("inf")),
                   ("force_rate_weight", self.force_rate_weight is None or (
                       isinstance(self.force_rate_weight, (int, float))
                       and 0 <= float(self.force_rate_weight) < float("inf"))),

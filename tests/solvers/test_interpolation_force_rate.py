@@ -94,7 +94,8 @@ def test_a_segment_end_is_drawn_to_the_force_at_its_keyframe():
     lay = Layout(seg1, prob.dt, prob.settings)
     orc = Oracle(prob, seg1, lay)
     m = 3 * (seg1.n - 1)
-    assert orc.rate_A.shape[0] == m + 3
+    # then each foot's rows (Settings.foot_force_rate_share), two feet a frame pair
+    assert orc.rate_A.shape[0] == m + 3 + 6 * (seg1.n - 1)
     x = np.zeros(lay.nx)
     D = framemodel.friction_basis(prob.settings.mu)
     beta = np.random.default_rng(0).uniform(0.0, 0.3, framemodel.N_BASIS)
@@ -104,7 +105,7 @@ def test_a_segment_end_is_drawn_to_the_force_at_its_keyframe():
             x[lay.beta_idx[0, j]] = beta
             F += D @ beta
     r = orc.rate_A @ x - orc.rate_b
-    np.testing.assert_allclose(r[m:], F - target, atol=1e-12)
+    np.testing.assert_allclose(r[m:m + 3], F - target, atol=1e-12)
     w = orc.rate_W.diagonal()
     assert w[m] == pytest.approx(END_FORCE_WEIGHT * w[0]) and w[0] > 0
 
@@ -155,3 +156,31 @@ def test_a_walk_re_solve_keeps_the_actors_rate():
     from solvers.interpolation.resolve import _forces_at
     F = _forces_at(prev.actors[0], [lo])[lo]
     assert F[2] == pytest.approx(_vertical_bw(prev.actors[0])[lo - int(prev.actors[0].frames[0])])
+
+
+def _foot_vertical_bw(actor, side):
+    fz = np.zeros(len(actor.frames))
+    for cf in actor.contact_forces:
+        if cf.point.endswith("." + side):
+            fz[np.asarray(cf.frames) - actor.frames[0]] += np.asarray(cf.force)[:, 2]
+    return fz / (actor.mass_kg * 9.81)
+
+
+def test_each_foot_s_own_rate_smooths_the_hand_over_between_the_feet():
+    """``foot_force_rate_share``: with the total's rate alone the load may jump from one
+    foot to the other; each foot's own rate beside it makes the feet's forces change
+    more slowly while the total still carries the body (the root rows hold). Measured on
+    the procedural walk: each foot's mean frame-to-frame change 0.171 -> 0.124 body weight."""
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.pipeline import interpolate
+    _, capture, truth, kr = make_scene("walk", keyframes=3)
+    total_only = interpolate(capture, kr, Log(), pr.Settings(foot_force_rate_share=0.0)).actors[0]
+    feet = interpolate(capture, kr, Log(), pr.Settings()).actors[0]
+    assert total_only.converged and feet.converged
+    steps = {}
+    for name, actor in (("total_only", total_only), ("feet", feet)):
+        steps[name] = np.mean([np.abs(np.diff(_foot_vertical_bw(actor, s))).mean() for s in "LR"])
+    assert steps["feet"] < 0.9 * steps["total_only"], steps
+    assert feet.diagnostics["root_residual_force_N_max"] < 1.0
+    with pytest.raises(ValueError, match="settings.foot_force_rate_share"):
+        pr.Settings(foot_force_rate_share=-0.1).validate()

@@ -221,7 +221,9 @@ def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
     from solvers.log import Log
     bench = _benchmark()
     capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=3)
-    res = interpolate(capture, kr, Log(), Settings())
+    # the scene cycles with the total's force rate alone; each foot's own rate (session
+    # 25's default) lets it converge from the linear start, so that is switched off here
+    res = interpolate(capture, kr, Log(), Settings(foot_force_rate_share=0.0))
     d = res.actors[0].diagnostics
     start = d["segments"][0]["start"]
     assert d["status"] == "converged"
