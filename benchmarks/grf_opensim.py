@@ -223,13 +223,13 @@ def oracle_rows(motion):
     total = opensim.oracle_ground_reaction(motion, model)
     ref = motion.meta["reference"]
     grf = grf_figures(total, ref.total_force(), motion)
-    moments = None
+    moments = moments_lp = None
     if ref.moments:
         torques, _, _ = opensim.oracle_joint_torques(motion, model)
         moments = moment_figures(torques, motion)
         moments_lp = moment_figures(torques, motion, lowpass_hz=motion.meta.get("id_lowpass_hz"))
-    return {"grf_total": grf, "grf_foot": None, "moments": moments,
-            "moments_lowpassed": moments_lp if ref.moments else None, "seconds": time.perf_counter() - t0,
+    return {"grf_total": grf, "grf_foot": None, "moments": moments, "moments_lowpassed": moments_lp,
+            "seconds": time.perf_counter() - t0,
             "fit_mm": model.meta["model_fit_mm"]}
 
 

@@ -130,7 +130,7 @@ def footwear_soles(footwear):
     """``(heel height, ball height, heel lift, ball lift)`` (m) for ``footwear``:
     "BARE" all 0 (the solve's bare-foot estimate); "SHOES" the heights 0 and the
     solvers' trainer's lift (``SHOE_LIFT_M``), which the solve adds to that
-    estimate at the actor's solved size."""
+    estimate (at the actor's height when given, else at its solved size)."""
     if footwear == "BARE":
         return 0.0, 0.0, 0.0, 0.0
     if footwear != "SHOES":

@@ -123,8 +123,8 @@ def lowpassed_torques(loads, fps, cutoff_hz):
 
     The solved torques are each frame's, and OpenSim's inverse dynamics usually
     filters its coordinates at 6 Hz first: filtered alike, a recorded walk's hip
-    moments correlate 0.71-0.72 with OpenSim's instead of 0.23-0.31
-    (``docs/design/opensim-benchmark.md``).
+    moments correlate 0.71-0.86 with OpenSim's instead of 0.23-0.36 (three noise
+    draws; ``docs/design/opensim-benchmark.md``, "Session 25").
 
     Raises
     ------

@@ -214,7 +214,8 @@ class Actor(ValueEquality):
         ``{"ankle": m, "toe": m}`` (either key may be absent, never one that
         ``sole_heights_m`` gives): how far the footwear lifts the heel and the
         ball above the bare foot; the solvers add it to their anthropometric
-        estimate, which scales with the actor's solved size. None: bare feet.
+        estimate (at ``height_m`` when given, else at the solved size). None:
+        bare feet.
     """
 
     name: str

@@ -502,15 +502,18 @@ class Oracle:
         D = framemodel.friction_basis(self.s.mu)               # (3, N_BASIS)
         rows, cols, vals = [], [], []
 
-        def total_force(t, r0, sign):
-            """Rows r0..r0+2 += sign x the total contact force at frame t (units of m g)."""
-            for k in range(framemodel.N_APPLY):
-                if lay.beta_idx[t, k, 0] < 0:
+        def total_force(t, r0, sign, side=None):
+            """Rows r0..r0+2 += sign x the total contact force at frame t (units of m g);
+            with ``side`` ("L" / "R") that foot's points only."""
+            for k, point in enumerate(framemodel.APPLY_POINTS):
+                if lay.beta_idx[t, k, 0] < 0 or (side is not None and not point.endswith("." + side)):
                     continue
                 for c in range(3):
                     rows.extend([r0 + c] * framemodel.N_BASIS)
                     cols.extend(lay.beta_idx[t, k].tolist())
                     vals.extend((sign * D[c]).tolist())
+            if side is not None:
+                return
             for j in range(len(lay.fixed_points)):
                 if lay.ffix_idx[t, j, 0] < 0:
                     continue
@@ -531,7 +534,17 @@ class Oracle:
         for e, (t, F) in enumerate(ends):
             total_force(t, m + 3 * e, 1.0)
         m_all = m + 3 * len(ends)
-        self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m_all, lay.nx))
+        # each foot's own rate (Settings.foot_force_rate_share): rows m_all + 6 pair + 3 foot,
+        # or the load could jump between the feet, and from heel to ball, at no cost
+        share = float(self.s.foot_force_rate_share)
+        if share > 0:
+            for t in range(n):
+                for sign, pair in ((1.0, t - 1), (-1.0, t)):
+                    if 0 <= pair < n - 1:
+                        for f, side in enumerate("LR"):
+                            total_force(t, m_all + 6 * pair + 3 * f, sign, side)
+        n_feet = 6 * (n - 1) if share > 0 else 0
+        self.rate_A = self.sp.csr_matrix((vals, (rows, cols)), shape=(m_all + n_feet, lay.nx))
         # a landing is an impulse and a take-off ends the push: no rate across a flight's ends
         # (with the rate there the jumps' landings were spread out and the joint error rose)
         touching = np.array([(lay.beta_idx[t, :, 0] >= 0).any() or
@@ -547,34 +560,10 @@ class Oracle:
         # flight's end or in a landing's impact), and only where it touches
         end_w = [END_FORCE_WEIGHT * (pair_w[0] if t == 0 else pair_w[n - 2]) if touching[t] else 0.0
                  for t, _ in ends]
-        self.rate_W = self.sp.diags(np.repeat(np.concatenate([pair_w, end_w]), 3), format="csr")
-        self.rate_b = np.concatenate([np.zeros(m)] + [F for _, F in ends])
-        share = float(self.s.foot_force_rate_share)
-        if share > 0:
-            self._foot_force_rate(D, share * pair_w)
-
-    def _foot_force_rate(self, D, pair_w):
-        """Each foot's force rate beside the total's (``Settings.foot_force_rate_share``):
-        rows ``6 pair + 3 foot + axis`` of each foot's summed contact force (units of m g)
-        at the frame pair's two frames, appended to ``rate_A`` with ``pair_w`` per pair."""
-        lay, n = self.lay, self.n
-        rows, cols, vals = [], [], []
-        for t in range(n):
-            for sign, pair in ((1.0, t - 1), (-1.0, t)):
-                if not 0 <= pair < n - 1:
-                    continue
-                for k, point in enumerate(framemodel.APPLY_POINTS):
-                    if lay.beta_idx[t, k, 0] < 0:
-                        continue
-                    r0 = 6 * pair + (0 if point.endswith(".L") else 3)
-                    for c in range(3):
-                        rows.extend([r0 + c] * framemodel.N_BASIS)
-                        cols.extend(lay.beta_idx[t, k].tolist())
-                        vals.extend((sign * D[c]).tolist())
-        A = self.sp.csr_matrix((vals, (rows, cols)), shape=(6 * (n - 1), lay.nx))
-        self.rate_A = self.sp.vstack([self.rate_A, A], format="csr")
-        self.rate_W = self.sp.block_diag([self.rate_W, self.sp.diags(np.repeat(pair_w, 6))], format="csr")
-        self.rate_b = np.concatenate([self.rate_b, np.zeros(6 * (n - 1))])
+        foot_w = np.repeat(share * pair_w, 6) if n_feet else np.zeros(0)
+        self.rate_W = self.sp.diags(np.concatenate([np.repeat(np.concatenate([pair_w, end_w]), 3), foot_w]),
+                                    format="csr")
+        self.rate_b = np.concatenate([np.zeros(m)] + [F for _, F in ends] + [np.zeros(n_feet)])
 
     def _linear_terms(self):
         """The quadratic terms ``(A x - b)^T W (A x - b)`` as (A, W, b)."""

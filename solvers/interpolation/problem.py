@@ -159,7 +159,8 @@ class Settings:
         double support, and from heel to ball, at no cost.  On the OpenSim walk
         (seed 0, `benchmarks/grf_opensim.py`) 0.1 took the per-foot vertical
         GRF error from 16.8 to 10.8 % body weight and the total's from 6.9 to
-        7.2 (docs/design/opensim-benchmark.md, "Session 25").  0: the total only.
+        7.2 (docs/design/interpolation.md, "Session 25: each foot's own force
+        rate").  0: the total only.
     contact_soft_ends_s : float
         How long (s, at least one frame) the first and last frames of a ground
         contact that hands the weight over (another contact holds on the far

@@ -260,7 +260,7 @@ class _ExportLoads(_ExportResult):
         description="Low-pass the joint torques before writing them (zero-lag Butterworth, Hz; "
                     "0: as solved, frame by frame). OpenSim's inverse dynamics usually filters its "
                     "coordinates at 6 Hz: on a recorded walk, filtered alike, the solved hip moments "
-                    "correlate 0.71 with OpenSim's instead of 0.23",
+                    "correlate 0.71-0.86 with OpenSim's instead of 0.23-0.36",
         default=0.0, min=0.0, soft_max=30.0, precision=1)
 
 
