@@ -55,7 +55,8 @@ from solvers.filters import lowpass  # noqa: E402
 from solvers.scenes import make_capture, static_camera  # noqa: E402
 from solvers.scenes import opensim  # noqa: E402
 
-from benchmarks.settings_options import add_settings_options, settings_overrides  # noqa: E402
+from benchmarks.settings_options import (add_pose_prior_option, add_settings_options,  # noqa: E402
+                                         set_pose_prior, settings_overrides)
 
 EVALDATA = os.environ.get("VIDEOMOCAP_EVALDATA", str(ROOT.parent / "shared" / "evaldata"))
 
@@ -100,13 +101,14 @@ def contact_keyframes(motion, fraction=KEYFRAME_FRACTION):
 LINE_NOISE_PX = 1.0   # --camera lines: endpoint noise of the marked scene edges
 
 
-def build_capture(motion, camera_mode, seed, given_soles=False, shoes=False):
+def build_capture(motion, camera_mode, seed, given_soles=False, shoes=False, pose_prior=None):
     cam = static_camera(motion, width=1280, height=720, azimuth_deg=75.0, height_m=1.2)
     keys = contact_keyframes(motion)
     known = camera_mode == "known"
     capture, truth = make_capture(motion, cam, keyframes=keys, noise_px=NOISE_PX, track_noise_px=NOISE_PX,
                                   extrinsics="static" if known else "none", known_focal=known, seed=seed,
                                   known_soles=given_soles)
+    set_pose_prior(capture, pose_prior)
     if shoes and not given_soles:    # what the add-on's Shoes and the command line's --shoes say
         from solvers.skeleton import SHOE_LIFT_M
         capture["actors"][0]["footwear_lift_m"] = dict(SHOE_LIFT_M)
@@ -233,7 +235,8 @@ def oracle_rows(motion):
             "fit_mm": model.meta["model_fit_mm"]}
 
 
-def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_soles=False, shoes=False):
+def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_soles=False, shoes=False,
+                 pose_prior=None):
     """Keyframes + physics interpolation, or the reason there is no number.
 
     When only the keyframe stage exists it is still run (its key poses'
@@ -245,7 +248,7 @@ def pipeline_row(motion, camera_mode, seed, out_dir=None, settings=None, given_s
 
     if not stages.is_built("keyframes"):
         return {"status": "stage not built yet (keyframes, interpolation)"}
-    capture_doc, truth = build_capture(motion, camera_mode, seed, given_soles, shoes)
+    capture_doc, truth = build_capture(motion, camera_mode, seed, given_soles, shoes, pose_prior)
     capture = parse_capture(capture_doc)
     if out_dir:
         from solvers.formats import write_json_atomic
@@ -382,6 +385,7 @@ def main(argv=None):
                    help="say the subject wears shoes (footwear_lift_m: 3 cm under heel and ball, as the "
                         "add-on's Shoes and the command line's --shoes)")
     add_settings_options(p, ("hard", "refit", "soft"), "the interpolation")
+    add_pose_prior_option(p)
     args = p.parse_args(argv)
     if not os.path.isdir(os.path.join(EVALDATA, "opensim")):
         print(f"error: {EVALDATA}/opensim not found; set VIDEOMOCAP_EVALDATA to the evaldata folder",
@@ -408,7 +412,7 @@ def main(argv=None):
         rows.append((trial, motion, "oracle: true 3D motion (m(a_com-g), ID)", oracle))
         rows.append((trial, motion, "keyframes + physics interpolation",
                      pipeline_row(motion, args.camera, args.seed, args.out, settings, args.given_soles,
-                                  args.shoes)))
+                                  args.shoes, args.pose_prior)))
     print_grf_table(rows)
     print_moment_table(rows)
     print_moment_table(rows, "moments_lowpassed")

@@ -79,7 +79,8 @@ from solvers.scenes.evaldata import detect_hand_contacts  # noqa: E402
 from solvers.scenes.motions import contact_intervals  # noqa: E402
 from solvers.skeleton import DOF_NAMES, forward_kinematics  # noqa: E402
 
-from benchmarks.settings_options import (add_contact_options, add_settings_options, contact_options,  # noqa: E402
+from benchmarks.settings_options import (add_contact_options, add_pose_prior_option,  # noqa: E402
+                                         add_settings_options, contact_options, set_pose_prior,
                                          settings_overrides)
 
 G = 9.81
@@ -109,15 +110,18 @@ def load(name, quick, contacts=None, floor="lowest"):
     return m.rigidified()
 
 
-def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=None, hands=False):
+def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=None, hands=False,
+          pose_prior=None):
     """Capture, truth and keyframe result: the true key poses, or (``estimated``) the
     keyframe stage's from keyframe annotations with the same 2 px noise.
     ``track_noise_px``: the tracks' noise (default ``NOISE_PX``); ``hands``: the hands
-    resting on the floor marked as fixed contacts (``detect_hand_contacts``)."""
+    resting on the floor marked as fixed contacts (``detect_hand_contacts``); ``pose_prior``:
+    the actor's ``pose_prior`` (None: the default)."""
     nk = max(2, int(round(key_fraction * motion.n_frames)) + 1)
     track = NOISE_PX if track_noise_px is None else track_noise_px
     doc, truth = make_capture(motion, static_camera(motion), keyframes=nk,
                               noise_px=NOISE_PX if estimated else 0.0, track_noise_px=track, seed=seed)
+    set_pose_prior(doc, pose_prior)
     actor = doc["actors"][0]
     if hands:
         for point, mask in detect_hand_contacts(motion.points, motion.fps).items():
@@ -163,9 +167,9 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
 
 
 def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=None, floor="lowest",
-               hands=False):
+               hands=False, pose_prior=None):
     motion = load(name, quick, contacts, floor)
-    capture, truth, kr = scene(motion, seed=seed, estimated=estimated, hands=hands)
+    capture, truth, kr = scene(motion, seed=seed, estimated=estimated, hands=hands, pose_prior=pose_prior)
     keys = np.array(capture.actors[0].keyframes)
     frames = np.arange(keys[0], keys[-1] + 1)
     mass = capture.actors[0].mass_kg
@@ -317,6 +321,7 @@ def main(argv=None):
     ap.add_argument("--hand-contacts", action="store_true",
                     help="mark the hands resting on the floor (wrists within 10 cm of it and still) as "
                          "fixed contacts, as a user marks a cartwheel's (--motions cartwheel)")
+    add_pose_prior_option(ap)
     args = ap.parse_args(argv)
     overrides = settings_overrides(args)
     if overrides is None:
@@ -331,7 +336,8 @@ def main(argv=None):
         results = {}
         for name in args.motions.split(","):
             results[name] = run_motion(name, args.quick, overrides, args.estimated_keys, seed,
-                                       contact_options(args), args.floor, args.hand_contacts)
+                                       contact_options(args), args.floor, args.hand_contacts,
+                                       args.pose_prior)
             full.setdefault(name, []).append(results[name][1]["full"]["err_cm"])
         print_table(results)
     if len(args.seeds) > 1:

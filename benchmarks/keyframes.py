@@ -82,23 +82,30 @@ from solvers.formats import parse_capture  # noqa: E402
 from solvers.keyframes.problem import build_problem  # noqa: E402
 from solvers.keyframes.solve import solve_problem  # noqa: E402
 
-from benchmarks.settings_options import add_contact_options, contact_options  # noqa: E402
+from benchmarks.settings_options import (add_contact_options, add_pose_prior_option,  # noqa: E402
+                                         contact_options, set_pose_prior)
 
 EVALDATA = ROOT.parent / "shared" / "evaldata"
 WIDTH, HEIGHT = 1280, 720
 
 
-def load_motions(contacts=None, floor="lowest"):
+MOTIONS = ("cmu", "jump", "walk")
+
+
+def load_motions(contacts=None, floor="lowest", motions=MOTIONS):
     """The benchmark motions (name, Motion, camera azimuth), those whose files exist;
     ``contacts``, ``floor``: the loaders' ``contact_options`` (None: their defaults) and
-    ``floor``."""
+    ``floor``; ``motions``: which (``MOTIONS``, and ``"run"``: the DeepMimic run, not in
+    the issue's set)."""
     out = []
     bvh = EVALDATA / "cmu_fairmotion" / "01_01.bvh"
-    if bvh.exists():
+    if bvh.exists() and "cmu" in motions:
         m = scenes.load_bvh(str(bvh), fps=30.0, contact_options=contacts, floor=floor)
         # two forward jumps with their run-up and landings (3.7 s)
         out.append(("cmu_01_01", m.subclip(30, 140), 60.0))
-    for clip, az in (("jump", 30.0), ("walk", 60.0)):
+    for clip, az in (("jump", 30.0), ("walk", 60.0), ("run", 60.0)):
+        if clip not in motions:
+            continue
         path = EVALDATA / "deepmimic" / f"humanoid3d_{clip}.txt"
         if path.exists():
             out.append((f"deepmimic_{clip}", scenes.load_deepmimic(str(path), fps=30.0, contact_options=contacts,
@@ -134,7 +141,8 @@ def similarity_align(A, B):
     return s * (B - mb) @ R.T + ma
 
 
-def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, line_sigma=None, world_up=True):
+def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, line_sigma=None, world_up=True,
+            pose_prior=None):
     """One solve's figures.  ``camera_kind`` "lines2" / "lines4": unknown pose, the focal
     length (and with ``world_up`` the world's up) measured from 2 / 4 wall edges a wall
     with ``line_sigma`` px of endpoint noise (None: ``noise``)."""
@@ -144,6 +152,7 @@ def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, lin
     doc, gt = scenes.make_capture(motion, cam, keyframes=K, noise_px=noise, seed=seed,
                                   extrinsics="static" if known else "none", known_focal=known or lines,
                                   known_soles=given_soles)
+    set_pose_prior(doc, pose_prior)
     if lines:
         from solvers.keyframes.vanishing import focal_from_lines
         rng = np.random.default_rng(1000 + seed)
@@ -199,6 +208,10 @@ def main():
                         help="give the solve the recordings' sole heights (sole_heights_m), as a user "
                              "who knows the footwear would")
     add_contact_options(parser)
+    add_pose_prior_option(parser)
+    parser.add_argument("--motions", default=",".join(MOTIONS),
+                        help="comma-separated, of cmu, jump, walk (the issue's three, the default) and run "
+                             "(the DeepMimic run: 24 frames, a runner's poses)")
     parser.add_argument("--lines", action="store_true",
                         help="the focal length measured from 2 and 4 wall edges a direction "
                              "(Focal Length from Lines) instead of the known and unknown cameras")
@@ -214,7 +227,7 @@ def main():
         if motions is None:
             return 2
     else:
-        motions = load_motions(contact_options(args), args.floor)
+        motions = load_motions(contact_options(args), args.floor, tuple(args.motions.split(",")))
     if not motions:
         print(f"no recorded motion in {EVALDATA}; nothing to measure")
         return
@@ -236,7 +249,7 @@ def main():
                 for K in Ks:
                     seeds = range(args.seeds) if sigma > 0 else range(1)
                     rs = [run_one(m, az, kind, sigma, K, s, args.given_soles, args.line_sigma,
-                                  not args.no_world_up) for s in seeds]
+                                  not args.no_world_up, args.pose_prior) for s in seeds]
                     row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
                     row["time"] = float(np.median([r["time"] for r in rs]))
                     row.update(motion=name, camera=kind, sigma=sigma, K=K)

@@ -55,3 +55,19 @@ def contact_options(args):
     if args.contact_above_stance:
         out["above_stance"] = True
     return out or None
+
+
+def add_pose_prior_option(parser):
+    """Add ``--pose-prior``: the actors' ``pose_prior`` in the generated captures."""
+    from solvers.formats.capture_parse import POSE_PRIORS
+    parser.add_argument("--pose-prior", choices=POSE_PRIORS, default=None,
+                        help="the actor's pose_prior for the keyframe stage (default: the capture's "
+                             "default, \"learnt\")")
+
+
+def set_pose_prior(doc, kind):
+    """Write ``kind`` (None: leave the default) as every actor's ``pose_prior`` of capture ``doc``."""
+    if kind is not None:
+        for actor in doc["actors"]:
+            actor["pose_prior"] = kind
+    return doc
