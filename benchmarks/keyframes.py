@@ -69,6 +69,7 @@ lengths within 1.5 cm, <= 0.3 s for 10 keyframes.
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -141,8 +142,21 @@ def similarity_align(A, B):
     return s * (B - mb) @ R.T + ma
 
 
+def stated_lens_movie(camera, directory):
+    """A real movie (OpenCV's muxer) whose video track states ``camera``'s focal length as
+    an iPhone does (``"NN.NNmm"``, its 35 mm equivalent; ``tests/helpers/lens_movie.py``)."""
+    import importlib.util
+
+    from solvers.video_metadata import equivalent_from_focal_px
+    spec = importlib.util.spec_from_file_location("_lens_movie", ROOT / "tests" / "helpers" / "lens_movie.py")
+    lens_movie = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lens_movie)
+    mm = equivalent_from_focal_px(float(camera.focal_px[0]), WIDTH, HEIGHT)
+    return lens_movie.phone_movie(Path(directory) / "phone.mov", round(mm, 2))
+
+
 def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, line_sigma=None, world_up=True,
-            pose_prior=None):
+            pose_prior=None, stated_lens=None):
     """One solve's figures.  ``camera_kind`` "lines2" / "lines4": unknown pose, the focal
     length (and with ``world_up`` the world's up) measured from 2 / 4 wall edges a wall
     with ``line_sigma`` px of endpoint noise (None: ``noise``)."""
@@ -153,6 +167,8 @@ def run_one(motion, azimuth, camera_kind, noise, K, seed, given_soles=False, lin
                                   extrinsics="static" if known else "none", known_focal=known or lines,
                                   known_soles=given_soles)
     set_pose_prior(doc, pose_prior)
+    if stated_lens is not None and not known:
+        doc["video"]["path"] = str(stated_lens_movie(cam, stated_lens))
     if lines:
         from solvers.keyframes.vanishing import focal_from_lines
         rng = np.random.default_rng(1000 + seed)
@@ -212,6 +228,9 @@ def main():
     parser.add_argument("--motions", default=",".join(MOTIONS),
                         help="comma-separated, of cmu, jump, walk (the issue's three, the default) and run "
                              "(the DeepMimic run: 24 frames, a runner's poses)")
+    parser.add_argument("--stated-lens", action="store_true",
+                        help="the unknown camera's video states its lens as an iPhone does (the 35 mm "
+                             "equivalent in its metadata, to 0.01 mm): the focal length's first guess")
     parser.add_argument("--lines", action="store_true",
                         help="the focal length measured from 2 and 4 wall edges a direction "
                              "(Focal Length from Lines) instead of the known and unknown cameras")
@@ -243,13 +262,14 @@ def main():
     rows = []
     kinds = ("lines2", "lines4") if args.lines else ("known", "unknown")
     run_one(motions[0][1], motions[0][2], "known", 0.0, 6, 0)      # warm-up (casadi functions)
+    lens_dir = tempfile.mkdtemp(prefix="vm-lens-") if args.stated_lens else None
     for name, m, az in motions:
         for kind in kinds:
             for sigma in sigmas:
                 for K in Ks:
                     seeds = range(args.seeds) if sigma > 0 else range(1)
                     rs = [run_one(m, az, kind, sigma, K, s, args.given_soles, args.line_sigma,
-                                  not args.no_world_up, args.pose_prior) for s in seeds]
+                                  not args.no_world_up, args.pose_prior, lens_dir) for s in seeds]
                     row = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
                     row["time"] = float(np.median([r["time"] for r in rs]))
                     row.update(motion=name, camera=kind, sigma=sigma, K=K)

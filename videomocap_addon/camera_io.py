@@ -18,8 +18,11 @@ Reading evaluates the scene at other frames; the current frame is restored.
 All conversions go through :mod:`.conversions`.
 """
 
+import os
+
 import numpy as np
 
+from ..solvers.video_metadata import read_lens_metadata
 from . import conversions as conv
 
 
@@ -29,6 +32,30 @@ class CameraError(ValueError):
 
 def _pose(r, t):
     return {"R": np.asarray(r).tolist(), "t": np.asarray(t).tolist()}
+
+
+_STATED_LENS = {}
+
+
+def stated_lens(clip):
+    """What the clip's movie file states about its lens (``solvers.video_metadata``:
+    an iPhone's 35 mm equivalent), or None for an image sequence or a missing file.
+    Read once per version of the file (the panel asks at every redraw)."""
+    import bpy
+
+    if clip is None or clip.source != 'MOVIE':
+        return None
+    path = bpy.path.abspath(clip.filepath, library=clip.library)
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    key = (path, st.st_mtime_ns, st.st_size)
+    if key not in _STATED_LENS:
+        if len(_STATED_LENS) > 32:
+            _STATED_LENS.clear()
+        _STATED_LENS[key] = read_lens_metadata(path)
+    return _STATED_LENS[key]
 
 
 def clip_size(clip):

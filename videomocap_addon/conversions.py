@@ -21,10 +21,11 @@ aspect (the scene's render size set from the clip, as Set Scene Frames and
 Setup Tracking Scene do).
 """
 
-import math
 from collections import namedtuple
 
 import numpy as np
+
+from ..solvers.video_metadata import focal_px_from_equivalent
 
 # OpenCV camera axes expressed in Blender camera axes: flip y and z.
 _CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0])
@@ -159,18 +160,16 @@ def tracking_camera_intrinsics(tracking_camera, width, height):
     return float(tracking_camera.focal_length_pixels), (float(ppx), float(height - ppy))
 
 
-# the diagonal of the 36 x 24 mm frame the "35 mm equivalent" focal length refers to
-FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
-
-
 def focal_px_from_35mm_equivalent(equivalent_mm, width, height):
     """Focal length (px) of a ``width`` x ``height`` image whose lens is given as a 35 mm
     equivalent (what phones record): the same diagonal angle of view as that lens on a
     36 x 24 mm frame, the definition the equivalent uses (CIPA DC-004).  Not the width's:
-    on 16:9 video that would be 4.6 % off."""
+    on 16:9 video that would be 4.6 % off.  The solvers' formula
+    (``solvers.video_metadata``), which also takes a video's stated lens as an unknown
+    focal length's first guess."""
     if not equivalent_mm > 0:
         raise ValueError(f"35 mm equivalent: expected a positive focal length in mm, got {equivalent_mm!r}")
-    return float(equivalent_mm) * math.hypot(width, height) / FULL_FRAME_DIAGONAL_MM
+    return focal_px_from_equivalent(equivalent_mm, width, height)
 
 
 def set_tracking_camera_intrinsics(tracking_camera, focal_px, principal_px, height):

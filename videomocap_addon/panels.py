@@ -299,11 +299,19 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
         tcam = clip.tracking.camera
         if mode == "STATIC_UNKNOWN_FOCAL":
             # the keyframes' points do not tell the focal length, so the solver holds its
-            # first guess, solvers.keyframes.solve.focal_guess: 1.1 x the longer image side,
-            # 38 mm full-frame for 4:3, 41 mm for 16:9 (docs/design/keyframes.md, "Session 11")
-            col.label(text="Assumed lens: about 40 mm", icon='INFO')
-            col.label(text="Set Known Focal if the lens is known,")
-            col.label(text="or measure it from Scene Lines below")
+            # first guess, solvers.keyframes.solve.focal_guess: the lens the video file
+            # states, else 1.1 x the longer image side, 38 mm full-frame for 4:3, 41 mm for
+            # 16:9 (docs/design/keyframes.md, "Session 11" and "Session 26")
+            lens = camera_io.stated_lens(clip)
+            if lens is not None and lens.equivalent_mm is not None:
+                col.label(text=f"Video states a {lens.equivalent_mm:g} mm lens", icon='CHECKMARK')
+                if lens.lens_model:
+                    col.label(text=lens.lens_model)
+                col.label(text="The solve starts from it")
+            else:
+                col.label(text="Assumed lens: about 40 mm", icon='INFO')
+                col.label(text="Set Known Focal if the lens is known,")
+                col.label(text="or measure it from Scene Lines below")
             layout.operator("videomocap.focal_from_equivalent", icon='CAMERA_DATA')
         elif mode == "STATIC_KNOWN":
             col.label(text=f"Focal: {tcam.focal_length:.1f} mm = "

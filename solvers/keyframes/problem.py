@@ -7,6 +7,7 @@ a :class:`~solvers.formats.DocumentError` naming the field, or recorded as a
 warning when the solve can go on.
 """
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from .. import names
 from ..formats import DocumentError
 from ..skeleton import default_sole_heights
+from ..video_metadata import read_lens_metadata
 
 __all__ = ["HINT_NONE", "HINT_CHILD_FARTHER", "HINT_CHILD_NEARER", "HINT_PARALLEL", "HINT_CODES",
            "MIN_POINTS", "DEFAULT_ANNOTATION_SIGMA_PX", "GroundContact", "StationaryContact", "DistanceContact",
@@ -129,6 +131,11 @@ class KeyframeProblem:
     world_up : (ndarray (3,), float) or None
         A static camera of unknown pose: the world's up in camera axes and its
         uncertainty (degrees) when measured (``camera.world_up``).
+    lens : LensMetadata or None
+        An unknown focal length: what the video file states about its lens
+        (``solvers.video_metadata``); its 35 mm equivalent is the focal
+        length's first guess.  None when the focal length is given or there is
+        no video file.
     """
 
     frames: np.ndarray
@@ -152,6 +159,7 @@ class KeyframeProblem:
     sole_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     sole_lift: np.ndarray = field(default_factory=lambda: np.zeros(2))
     world_up: tuple | None = None
+    lens: object = None
 
     @property
     def K(self):
@@ -342,4 +350,12 @@ def build_problem(capture, actor_index=0):
                              else float(actor.annotation_sigma_px)),
         pose_prior=actor.pose_prior or "learnt",
         sole_heights=sole_heights, sole_lift=sole_lift,
-        world_up=cam.world_up)
+        world_up=cam.world_up, lens=_lens(capture, focal))
+
+
+def _lens(capture, focal):
+    """What the video file says about its lens, when the focal length is unknown."""
+    path = capture.video_file()
+    if focal is not None or not path or not os.path.isfile(path):
+        return None
+    return read_lens_metadata(path)

@@ -15,6 +15,7 @@ import numpy as np
 from .. import names
 from ..skeleton.definition import N_DOFS
 from ..blas_threads import single_blas_thread
+from ..video_metadata import equivalent_from_focal_px, focal_px_from_equivalent
 from .camera import CameraModel, static_rotation
 from .energy import (DEFAULT_GROUP_LENGTHS, HEIGHT_GROUPS, SOLE_DEFAULT, Energy, Weights, sole_centre,
                      standing_height_groups)
@@ -41,7 +42,6 @@ SOLE_MEASURED_SHARE = 0.8
 # (26 cm of key-pose error in shoes 3 cm above the default); the benchmarks' other
 # scenes 5-8 cm.
 SOLE_WARN_DEPTH_M = 0.10
-FULL_FRAME_DIAGONAL_MM = 43.27  # of a 36 x 24 mm frame
 IMAGE_NOISE_PX = 2.0       # annotation noise assumed by the depth likelihood
 MARGIN_ITERATIONS = 10    # steps of step 2 with the hints' margin, after those with their signs only
 # A keyframe whose solved pose misses its annotated points by more than this
@@ -91,8 +91,23 @@ class KeyframeSolution:
 
 
 def focal_guess(problem):
-    """First guess of an unknown focal length (pixels): a normal lens (about 40 mm full-frame)."""
+    """First guess of an unknown focal length (pixels): the lens the video file states
+    (``problem.lens``, its 35 mm equivalent), else a normal lens (about 40 mm full-frame)."""
+    lens = problem.lens
+    if lens is not None and lens.equivalent_mm is not None:
+        return focal_px_from_equivalent(lens.equivalent_mm, *problem.image_size)
     return 1.1 * float(max(problem.image_size))
+
+
+def focal_source(problem):
+    """Where an unknown focal length's first guess came from, in a sentence."""
+    lens = problem.lens
+    if lens is not None and lens.equivalent_mm is not None:
+        who = lens.describe()
+        return (f"the video's stated lens: a {lens.equivalent_mm:g} mm equivalent ({lens.source}"
+                + (f"; {who}" if who else "") + ")")
+    return ("a normal lens, 1.1 x the image's larger side (about 40 mm in full-frame terms)"
+            + (f"; {lens.note}" if lens is not None and lens.note else ""))
 
 
 def scale_setup(problem):
@@ -461,6 +476,7 @@ def _solve(problem, weights, log, f_start=None):
         "reprojection_px_per_frame": [float(np.nanmean(r)) for r in reproj],
         "reprojection_px_max": float(np.nanmax(reproj)),
         "scale_source": scale_source,
+        **({} if problem.known_focal else {"focal_source": focal_source(problem)}),
         "ambiguous_bones": {str(f): b for f, b in ambiguous.items()},
         "iterations": {"sign_free": sf.iterations, "refine": iterations,
                        **({} if focal_rounds is None else {"focal_rounds": focal_rounds})},
@@ -540,11 +556,16 @@ def _focal_warning(problem, X, R, t, rel, held_px=None):
     fix = "enter camera.focal_px if it is known"
     if held_px is None:
         return f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; {fix}"
-    # 35 mm-equivalent focal length: the same field of view across the diagonal
-    mm = held_px / float(np.hypot(*problem.image_size)) * FULL_FRAME_DIAGONAL_MM
+    mm = equivalent_from_focal_px(held_px, *problem.image_size)
     how = (f"the annotations would determine it to about ±{100 * rel:.0f} %, but with noisy points the "
            "solve does not search it" if kind == "determined" else
            f"the annotations leave it {kind} (about ±{100 * rel:.0f} %): {why}")
+    lens = problem.lens
+    if lens is not None and lens.equivalent_mm is not None:
+        return (f"focal length not measured: held at the video's stated lens, {held_px:.0f} px (a "
+                f"{lens.equivalent_mm:g} mm equivalent, from its {lens.source}); {how}; if the clip was "
+                "cropped or stabilised after recording, enter camera.focal_px (or measure it with Focal Length "
+                "from Lines in the add-on)")
     return (f"focal length not measured: held at its first guess, {held_px:.0f} px (a {mm:.0f} mm lens in "
             f"full-frame terms); {how}; {fix} (the lens's focal length, or Static, Known Focal in the add-on, "
             "or measure it there with Focal Length from Lines)")

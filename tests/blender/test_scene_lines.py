@@ -245,3 +245,51 @@ def test_focal_from_a_35mm_equivalent_keeps_the_diagonal_angle_of_view(clip):
     assert not bpy.ops.videomocap.focal_from_equivalent.poll()
     with pytest.raises(RuntimeError, match="For a static camera"):
         bpy.ops.videomocap.focal_from_equivalent(equivalent_mm=26.0)
+
+
+class _Labels:
+    """A layout that records the text of its ``label`` calls (panels draw into it)."""
+
+    def __init__(self, texts):
+        self.texts = texts
+
+    def label(self, text="", **kwargs):
+        self.texts.append(text)
+
+    def __getattr__(self, name):
+        return lambda *a, **k: _Labels(self.texts)
+
+
+def test_a_phone_clip_states_its_lens_in_the_panel_and_for_focal_from_equivalent(empty_scene, tmp_path):
+    """An iPhone movie's stated 35 mm equivalent: the Camera panel says the solve starts from
+    it (Static, Unknown Focal), and Focal Length from 35 mm Equivalent takes it From the
+    Video; a movie that states none refuses From the Video with the reason."""
+    import math
+    from types import SimpleNamespace
+
+    from videomocap.videomocap_addon import panels
+    lm = _load.helper("lens_movie")
+    clip = bpy.data.movieclips.load(str(lm.phone_movie(tmp_path / "IMG_0001.MOV", 26.0)))
+    assert tuple(clip.size) == (64, 48)
+    scene = bpy.context.scene
+    scene.active_clip = clip
+    scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
+    texts = []
+    panels.VIDEOMOCAP_PT_camera.draw(SimpleNamespace(layout=_Labels(texts)),
+                                     SimpleNamespace(scene=scene, edit_movieclip=clip))
+    assert "Video states a 26 mm lens" in texts and lm.LENS in texts and "The solve starts from it" in texts
+    assert bpy.ops.videomocap.focal_from_equivalent(from_video=True) == {'FINISHED'}
+    assert clip.tracking.camera.focal_length_pixels == pytest.approx(26.0 * math.hypot(64, 48) / math.hypot(36, 24))
+    assert scene.videomocap.camera_mode == "STATIC_KNOWN"
+
+    plain = bpy.data.movieclips.load(str(tmp_path / "IMG_0001_plain.mp4"))
+    scene.active_clip = plain
+    scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
+    texts.clear()
+    panels.VIDEOMOCAP_PT_camera.draw(SimpleNamespace(layout=_Labels(texts)),
+                                     SimpleNamespace(scene=scene, edit_movieclip=plain))
+    assert "Assumed lens: about 40 mm" in texts
+    focal = plain.tracking.camera.focal_length_pixels
+    with pytest.raises(RuntimeError, match="does not state a 35 mm-equivalent focal length.*by hand"):
+        bpy.ops.videomocap.focal_from_equivalent(from_video=True)
+    assert plain.tracking.camera.focal_length_pixels == focal

@@ -25,7 +25,7 @@ the camera mode (``focal_from_lines``), which on bad lines stay as they were.
 import math
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from ...solvers.keyframes.vanishing import focal_from_lines, up_tilt_roll
 from .. import annotation as ann
@@ -179,13 +179,40 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
     def poll(cls, context):
         return _static_camera_poll(cls, context)
 
+    from_video: BoolProperty(
+        name="From the Video", default=False, options={'SKIP_SAVE'},
+        description="Use the 35 mm equivalent the video file states (iPhones from iOS 26 write it) "
+                    "instead of 35 mm Equivalent; an error when the file states none")
+
     def invoke(self, context, event):
+        lens = camera_io.stated_lens(capture_io.active_clip(context))
+        if lens is not None and lens.equivalent_mm is not None:
+            self.equivalent_mm = lens.equivalent_mm
         return context.window_manager.invoke_props_dialog(self)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "equivalent_mm")
+        lens = camera_io.stated_lens(capture_io.active_clip(context))
+        if lens is not None and lens.equivalent_mm is not None:
+            layout.label(text=f"The video states {lens.equivalent_mm:g} mm", icon='CHECKMARK')
+            if lens.describe():
+                layout.label(text=lens.describe())
+        else:
+            layout.label(text="The video states no lens: see the camera app", icon='INFO')
 
     def execute(self, context):
         clip = capture_io.active_clip(context)
         settings = context.scene.videomocap
         tcam = clip.tracking.camera
+        if self.from_video:
+            lens = camera_io.stated_lens(clip)
+            if lens is None or lens.equivalent_mm is None:
+                self.report({'ERROR'}, (lens.note if lens is not None else
+                                        f"clip '{clip.name}' is not a movie file, so it states no lens")
+                            + "; enter the 35 mm equivalent by hand")
+                return {'CANCELLED'}
+            self.equivalent_mm = lens.equivalent_mm
         try:
             width, height = camera_io.clip_size(clip)
             focal0, principal = conv.tracking_camera_intrinsics(tcam, width, height)
@@ -196,7 +223,8 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
         conv.set_tracking_camera_intrinsics(tcam, focal, principal, height)
         was = settings.camera_mode
         settings.camera_mode = "STATIC_KNOWN"
-        text = (f"{self.equivalent_mm:g} mm equivalent on {width} x {height}: {focal:.0f} px "
+        text = (("the video's stated " if self.from_video else "")
+                + f"{self.equivalent_mm:g} mm equivalent on {width} x {height}: {focal:.0f} px "
                 f"({tcam.focal_length:.1f} mm on the clip's {tcam.sensor_width:g} mm sensor, was "
                 f"{focal0:.0f} px)")
         if was != "STATIC_KNOWN":
