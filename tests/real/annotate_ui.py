@@ -94,6 +94,18 @@ def prepare():
         doc.setdefault("coco_frames", []).append(f)
     with open(os.path.join(OUT, "coco.json"), "w") as fh:
         json.dump(coco, fh)
+    # the same clip as a phone states its lens (an iPhone's 35 mm equivalent in its video
+    # track's metadata), for the Camera panel and Focal Length from 35 mm Equivalent
+    from pathlib import Path
+    from solvers.video_metadata import equivalent_from_focal_px
+    sys.path.insert(0, os.path.join(ROOT, "tests", "helpers"))
+    import lens_movie
+    mm = round(equivalent_from_focal_px(doc["focal_px"], WIDTH, HEIGHT), 2)
+    items = [(lens_movie.KEY_LENS_MODEL, lens_movie.UTF8, lens_movie.LENS.encode()),
+             (lens_movie.KEY_35MM, lens_movie.UTF8, f"{mm:.2f}mm".encode())]
+    (Path(OUT) / "phone.mov").write_bytes(lens_movie.with_track_meta(Path(scene.video_path).read_bytes(),
+                                                                     lens_movie.apple_meta(items)))
+    doc["phone_video"], doc["phone_equivalent_mm"] = "phone.mov", mm
     with open(TRUTH, "w") as fh:
         json.dump(doc, fh)
     print(f"wrote {scene.video_path}, {TRUTH}")
@@ -520,6 +532,28 @@ def _steps(bpy, checks):
                  clip.videomocap.has_world_up and angle < 0.2, f"world up {angle:.3f} degrees off")
     yield 0.3
     _snap(bpy, "annotate_lines_focal.png", checks)
+    scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
+
+    # -- a phone's clip states its lens: the Camera panel says so, and From the Video takes it
+    phone = bpy.data.movieclips.load(os.path.join(OUT, truth["phone_video"]))
+    space = area.spaces.active
+    space.clip = phone
+    _scroll_sidebar(bpy, area, 1)
+    yield 0.5
+    _snap(bpy, "annotate_phone_lens.png", checks)
+    stated = camera_io.stated_lens(phone)
+    checks.check("the phone clip's stated lens is read in the real Blender",
+                 stated is not None and stated.equivalent_mm == truth["phone_equivalent_mm"],
+                 stated.note if stated is not None else "not a movie clip")
+    with _override(bpy):
+        bpy.ops.videomocap.focal_from_equivalent(from_video=True)
+    got = phone.tracking.camera.focal_length_pixels
+    checks.check("Focal Length from 35 mm Equivalent takes the video's stated lens",
+                 abs(got / truth["focal_px"] - 1) < 1e-3 and scene.videomocap.camera_mode == "STATIC_KNOWN",
+                 f"{got:.2f} px against {truth['focal_px']:.2f}, camera {scene.videomocap.camera_mode}")
+    space.clip = clip
+    scene.active_clip = clip
+    bpy.data.movieclips.remove(phone)
     scene.videomocap.camera_mode = "STATIC_UNKNOWN_FOCAL"
 
     # -- COCO keypoints into a second actor
