@@ -24,8 +24,8 @@ import re
 import struct
 from dataclasses import dataclass
 
-__all__ = ["LensMetadata", "read_lens_metadata", "focal_px_from_equivalent", "equivalent_from_focal_px",
-           "FULL_FRAME_DIAGONAL_MM", "KEY_35MM", "KEY_LENS_MODEL"]
+__all__ = ["LensMetadata", "read_lens_metadata", "read_display_rotation", "focal_px_from_equivalent",
+           "equivalent_from_focal_px", "FULL_FRAME_DIAGONAL_MM", "KEY_35MM", "KEY_LENS_MODEL"]
 
 KEY_35MM = "com.apple.quicktime.camera.focal_length.35mm_equivalent"
 KEY_LENS_MODEL = "com.apple.quicktime.camera.lens_model"
@@ -268,3 +268,57 @@ def read_lens_metadata(path):
         note = (f"{os.path.basename(path)} states a {mm:g} mm equivalent lens ({source})"
                 + (f": {found_what.describe()}" if found_what.describe() else ""))
     return LensMetadata(mm, lens, make, model, found_what.source, note)
+
+
+def _video_track_header(moov):
+    """The ``tkhd`` payload ``(start, end)`` of the movie's first video track, or None."""
+    for kind, a, b in _boxes(moov, 8, len(moov)):
+        if kind != b"trak":
+            continue
+        tkhd, video = None, False
+        for k, c, d in _boxes(moov, a, b):
+            if k == b"tkhd":
+                tkhd = (c, d)
+            elif k == b"mdia":
+                for k2, e, g in _boxes(moov, c, d):
+                    if k2 == b"hdlr" and g - e >= 12 and moov[e + 8:e + 12] == b"vide":
+                        video = True
+        if video and tkhd is not None:
+            return tkhd
+    return None
+
+
+def read_display_rotation(path):
+    """How a movie asks players to show its frames: its first video track's matrix.
+
+    Returns
+    -------
+    (int, int, int) or None
+        ``(rotation, width, height)``: the clockwise rotation (0, 90, 180 or 270
+        degrees; a phone's portrait clip is stored on its side with 90) and the
+        track's size before it (pixels); None when the file is not a movie with a
+        video track, or its matrix is not a quarter-turn rotation.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            moov, _ = _top_level(f, os.path.getsize(path))
+    except OSError:
+        return None
+    if moov is None:
+        return None
+    where = _video_track_header(moov)
+    if where is None:
+        return None
+    a, b = where
+    version = moov[a]
+    matrix_at = a + (52 if version == 1 else 40)
+    if matrix_at + 44 > b:
+        return None
+    m = struct.unpack(">9i", moov[matrix_at:matrix_at + 36])
+    width, height = (v / 65536.0 for v in struct.unpack(">II", moov[matrix_at + 36:matrix_at + 44]))
+    angle = math.degrees(math.atan2(m[1] / 65536.0, m[0] / 65536.0))
+    quarter = int(round(angle / 90.0)) * 90 % 360
+    if abs(angle - round(angle / 90.0) * 90) > 1.0 or m[0] * m[4] - m[1] * m[3] <= 0:
+        return None             # a skew, or a mirror: no player turns by it alone
+    return quarter, int(round(width)), int(round(height))

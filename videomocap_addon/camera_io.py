@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from ..solvers.video_metadata import read_lens_metadata
+from ..solvers.video_metadata import read_display_rotation, read_lens_metadata
 from . import conversions as conv
 
 
@@ -56,6 +56,33 @@ def stated_lens(clip):
             _STATED_LENS.clear()
         _STATED_LENS[key] = read_lens_metadata(path)
     return _STATED_LENS[key]
+
+
+# Blender shows a movie turned by the rotation its metadata records from this version on:
+# 4.2.23 and 4.3.2 show the stored frames, 4.4.0, 4.5.17 and 5.0.1 turn them (measured on
+# a quarter and a half turn, docs/design/tracking.md, "Session 26")
+SHOWS_DISPLAY_ROTATION = (4, 4, 0)
+
+
+def shown_rotation(clip):
+    """The clockwise turn (degrees) from the clip's stored frames to what Blender shows, for
+    a movie whose metadata records a display rotation (a phone's portrait clip); None for
+    a movie without one, an image sequence or a file that does not open.
+
+    A quarter turn is read from the clip's size (Blender turned it when its width and
+    height are the stored ones swapped); a half turn, which keeps the size, from the
+    Blender version."""
+    import bpy
+
+    if clip is None or clip.source != 'MOVIE':
+        return None
+    found = read_display_rotation(bpy.path.abspath(clip.filepath, library=clip.library))
+    if found is None or found[0] == 0:
+        return None
+    rotation, width, height = found
+    if rotation in (90, 270) and width != height:
+        return rotation if tuple(clip.size) == (height, width) else 0
+    return rotation if bpy.app.version >= SHOWS_DISPLAY_ROTATION else 0
 
 
 def clip_size(clip):

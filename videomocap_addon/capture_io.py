@@ -72,13 +72,21 @@ def export_capture(scene, clip, capture_path=None):
         "format": CAPTURE_FORMAT,
         "video": {"path": _video_path(clip, capture_path), "width": width, "height": height,
                   "fps": _fps(scene, clip), "frame_start": frame_start,
-                  "frame_end": frame_end},
+                  "frame_end": frame_end, **_rotation(clip)},
         "camera": camera,
         "actors": [_export_actor(clip, a, lens, frame_start, frame_end, log) for a in actors],
     }
     log += [w for w in camera_io.camera_warnings(scene, clip, settings, actors)
             if w[0] == "WARNING"]
     return validate(doc), log
+
+
+def _rotation(clip):
+    """``{"rotation_deg": r}`` for a movie that records a display rotation (a phone's
+    portrait clip): the turn Blender applied to show it, which the tracker must apply to
+    the file's frames too (``camera_io.shown_rotation``); ``{}`` for other clips."""
+    shown = camera_io.shown_rotation(clip)
+    return {} if shown is None else {"rotation_deg": shown}
 
 
 def _fps(scene, clip):

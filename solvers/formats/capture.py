@@ -40,6 +40,12 @@ class Video(ValueEquality):
         Inclusive range of the clip's frame numbers.
     extra : dict
         Unknown fields, written back unchanged.
+    rotation_deg : int or None
+        The clockwise rotation (0, 90, 180 or 270 degrees) that turns the file's
+        stored frames into the pixels the capture was annotated in: the display
+        rotation a phone records, when the annotating tool applied it (an
+        extension, ``docs/formats.md``).  None: decided from the file
+        (``solvers.formats.video.video_rotation``).
     """
 
     path: str | None
@@ -49,6 +55,7 @@ class Video(ValueEquality):
     frame_start: int
     frame_end: int
     extra: dict = dc_field(default_factory=dict)
+    rotation_deg: int | None = None
 
     @property
     def frames(self):

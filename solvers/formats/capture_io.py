@@ -47,7 +47,8 @@ def capture_to_dict(capture, base_dir=None):
     v = capture.video
     video = _merge({"path": _rebased_video_path(capture, base_dir), "width": int(v.width),
                     "height": int(v.height), "fps": float(v.fps), "frame_start": int(v.frame_start),
-                    "frame_end": int(v.frame_end)}, v.extra)
+                    "frame_end": int(v.frame_end),
+                    **({} if v.rotation_deg is None else {"rotation_deg": int(v.rotation_deg)})}, v.extra)
     actors = [_actor_to_dict(a) for a in capture.actors]
     doc = {"format": CAPTURE_FORMAT, "video": video, "camera": camera_to_dict(capture.camera),
            "actors": actors}

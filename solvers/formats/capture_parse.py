@@ -20,7 +20,8 @@ from .errors import DocumentError
 __all__ = ["parse_capture", "check_format"]
 
 _TOP = ("format", "video", "camera", "actors")
-_VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end")
+_VIDEO = ("path", "width", "height", "fps", "frame_start", "frame_end", "rotation_deg")
+VIDEO_ROTATIONS = (0, 90, 180, 270)
 _ACTOR = ("name", "mass_kg", "height_m", "keyframes", "observations", "bone_directions",
           "contacts", "track_points", "annotation_sigma_px",
           "pose_prior", "sole_heights_m", "footwear_lift_m")
@@ -74,7 +75,13 @@ def _parse_video(doc):
     end = get_int(require(obj, "frame_end", "video", "last frame number"), "video.frame_end")
     if end < start:
         raise DocumentError("video.frame_end", f"frame_end {end} is before frame_start {start}")
-    return Video(path, width, height, fps, start, end, extra_fields(obj, _VIDEO))
+    rotation = obj.get("rotation_deg")
+    if rotation is not None:
+        rotation = get_int(rotation, "video.rotation_deg")
+        if rotation not in VIDEO_ROTATIONS:
+            raise DocumentError("video.rotation_deg", f"expected one of 0, 90, 180, 270 (degrees clockwise from the "
+                                                      f"file's stored frames), got {show(rotation)}")
+    return Video(path, width, height, fps, start, end, extra_fields(obj, _VIDEO), rotation)
 
 
 def _parse_keyframes(value, path, video):

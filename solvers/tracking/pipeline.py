@@ -29,6 +29,7 @@ import numpy as np
 from .. import names
 from ..errors import SolveError
 from ..formats import DocumentError, Observations, validate_video
+from ..formats.video import video_rotation
 from .features import quantize
 from .model import build_model
 from .occlusion import ConfidenceOptions, point_confidence
@@ -149,13 +150,14 @@ def _track_actor(capture, actor, pairs, log, options, confidence, done, total):
     rows = [obs.select(keep)]
     video = capture.video
     path = capture.video_file()
+    rotation = video_rotation(capture)
     n_lost = n_points = 0
     for run in _runs(pairs):
         first, last = run[0][0], run[-1][1]
         bins, gray = {}, {}
         seg = 0
         a, b = run[seg]
-        for f, img in read_frames(path, first, last, video.width, video.height):
+        for f, img in read_frames(path, first, last, video.width, video.height, rotation):
             bins[f] = quantize([img], options.bins)[0]
             gray[f] = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
             while seg < len(run) and f == run[seg][1]:

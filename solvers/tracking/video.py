@@ -3,12 +3,12 @@
 import cv2
 
 from ..formats import DocumentError
-from ..formats.video import video_frame_index
+from ..formats.video import ROTATE_CODES, open_stored, video_frame_index
 
 __all__ = ["read_frames"]
 
 
-def read_frames(path, first, last, width, height):
+def read_frames(path, first, last, width, height, rotation_deg=0):
     """Yield ``(frame_number, bgr_image)`` for clip frames ``first..last`` in order.
 
     Parameters
@@ -20,6 +20,10 @@ def read_frames(path, first, last, width, height):
         frame ``f - 1``, as in Blender with no frame offset).
     width, height : int
         The size the capture says; a frame of another size is an error.
+    rotation_deg : {0, 90, 180, 270}
+        Clockwise rotation from the file's stored frames to the capture's pixels
+        (``solvers.formats.video.video_rotation``): a phone's portrait clip as Blender
+        shows it.
 
     Raises
     ------
@@ -28,7 +32,7 @@ def read_frames(path, first, last, width, height):
         be read (the file is shorter than the capture says), or a frame has
         another size.
     """
-    cap = cv2.VideoCapture(path)
+    cap = open_stored(path)
     try:
         if not cap.isOpened():
             raise DocumentError("video.path", f"cannot open the video {path!r} (missing file or a "
@@ -39,7 +43,7 @@ def read_frames(path, first, last, width, height):
             if int(round(cap.get(cv2.CAP_PROP_POS_FRAMES))) != start:
                 # some containers cannot seek: read through instead
                 cap.release()
-                cap = cv2.VideoCapture(path)
+                cap = open_stored(path)
                 for k in range(start):
                     if not cap.grab():
                         raise DocumentError("video.path", f"the video ends before frame {first} "
@@ -49,6 +53,8 @@ def read_frames(path, first, last, width, height):
             if not ok or img is None:
                 raise DocumentError("video.path", f"frame {f} cannot be read: the video ends at frame "
                                                   f"{f - 1} or is damaged; check video.frame_end")
+            if rotation_deg:
+                img = cv2.rotate(img, ROTATE_CODES[rotation_deg])
             if img.shape[:2] != (height, width):
                 raise DocumentError("video.path", f"frame {f} is {img.shape[1]}x{img.shape[0]} but the "
                                                   f"capture says {width}x{height}")

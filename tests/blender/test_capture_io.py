@@ -286,3 +286,53 @@ def test_annotation_operators(clip):
     bpy.ops.videomocap.item_remove(target="ACTOR")
     assert len(clip.videomocap.actors) == 0
     assert clip.tracking.objects.get(name) is not None  # its tracking object is kept
+
+
+@pytest.mark.parametrize("rotation", [90, 180])
+def test_a_phone_s_turned_clip_is_exported_as_this_blender_shows_it(addon, empty_scene, tmp_path, rotation):
+    """A movie with a display rotation (a phone's portrait clip is stored on its side with a
+    quarter turn): the capture says the turn Blender applied (``video.rotation_deg``: 4.4 on
+    turn it, 4.2 and 4.3 do not), and the tracker's frames read with it are Blender's own
+    pixels, so the annotations and the tracks are in one image."""
+    import importlib.util
+    from pathlib import Path
+
+    from videomocap.solvers.formats import parse_capture, validate_video
+    from videomocap.solvers.formats.video import video_rotation
+    from videomocap.solvers.tracking.video import read_frames
+    spec = importlib.util.spec_from_file_location(
+        "_vm_test_load", Path(__file__).resolve().parents[1] / "helpers" / "load.py")
+    load = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(load)
+    lm = load.helper("lens_movie")
+    upright = []
+    for i in range(N_FRAMES):
+        f = np.zeros((H, W, 3), np.uint8)
+        f[:60, :60] = 255                 # a white block top-left, a grey one top-right:
+        f[:60, -60:] = 120                # no turn or mirror of the frame equals another
+        f[-20:, :, 2] = 8 * i
+        upright.append(f)
+    path = tmp_path / "IMG_0004.MOV"
+    path.write_bytes(lm.with_display_rotation(
+        lm.write_movie(tmp_path / "stored.mp4", lm.stored_turned(upright, rotation), fps=25.0), rotation))
+    clip = bpy.data.movieclips.load(str(path))
+    empty_scene.active_clip = clip
+    turns = bpy.app.version >= (4, 4, 0)
+    shown = (W, H) if turns or rotation == 180 else (H, W)
+    assert tuple(clip.size) == shown
+    doc = capture_io.validate(_document({"focal_px": None}))
+    doc["video"].update(width=shown[0], height=shown[1])
+    for a in doc["actors"]:
+        a["observations"] = [o for o in a["observations"] if o["uv"][0] < shown[0] and o["uv"][1] < shown[1]]
+    capture_io.import_capture(empty_scene, clip, doc)
+    out = tmp_path / "capture.json"
+    assert bpy.ops.videomocap.export_capture(filepath=str(out)) == {'FINISHED'}
+    written = json.loads(out.read_text())
+    assert written["video"]["rotation_deg"] == (rotation if turns else 0)
+    capture = parse_capture(written, str(tmp_path))
+    validate_video(capture)
+    image = bpy.data.images.load(str(path))
+    blender = (np.array(image.pixels[:]).reshape(image.size[1], image.size[0], 4)[::-1, :, :3] * 255)
+    ours = next(read_frames(str(path), 1, 1, shown[0], shown[1], video_rotation(capture)))[1][:, :, ::-1]
+    assert ours.shape == blender.shape
+    assert np.abs(ours - blender).mean() < 3.0

@@ -78,3 +78,46 @@ def phone_movie(path, equivalent_mm, lens_model=LENS, frames=4):
         items.insert(0, (KEY_LENS_MODEL, UTF8, lens_model.encode()))
     path.write_bytes(with_track_meta(data, apple_meta(items)))
     return path
+
+
+ONE, MINUS_ONE = 0x00010000, 0xFFFF0000       # 1 and -1 in a track matrix's 16.16 fixed point
+# a track matrix turning the stored frames clockwise by 0, 90, 180, 270 degrees, as phones and
+# FFmpeg write them ({a b u c d v x y w}, the translation the stored size's)
+_MATRICES = {
+    0: lambda w, h: (ONE, 0, 0, 0, ONE, 0, 0, 0, 0x40000000),
+    90: lambda w, h: (0, ONE, 0, MINUS_ONE, 0, 0, h << 16, 0, 0x40000000),
+    180: lambda w, h: (MINUS_ONE, 0, 0, 0, MINUS_ONE, 0, w << 16, h << 16, 0x40000000),
+    270: lambda w, h: (0, MINUS_ONE, 0, ONE, 0, 0, 0, w << 16, 0x40000000),
+}
+
+
+def with_display_rotation(data, rotation):
+    """``data`` (a movie whose first track is its video) with the track's matrix asking players
+    to turn its frames ``rotation`` degrees clockwise, as a phone held upright records."""
+    moov = [b for b in top_boxes(data, 0, len(data)) if b[0] == b"moov"][0]
+    trak = [b for b in top_boxes(data, moov[2], moov[3]) if b[0] == b"trak"][0]
+    tkhd = [b for b in top_boxes(data, trak[2], trak[3]) if b[0] == b"tkhd"][0]
+    assert data[tkhd[2]] == 0, "a version 0 track header"
+    at = tkhd[2] + 40
+    w, h = (v >> 16 for v in struct.unpack(">II", data[at + 36:at + 44]))
+    out = bytearray(data)
+    out[at:at + 36] = struct.pack(">9I", *_MATRICES[rotation](w, h))
+    return bytes(out)
+
+
+def stored_turned(frames_bgr, rotation):
+    """Frames as a phone stores them for a clip shown turned ``rotation`` degrees clockwise:
+    turned back the other way."""
+    back = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
+    return [cv2.rotate(f, back[rotation]) if rotation else f for f in frames_bgr]
+
+
+def write_movie(path, frames_bgr, fps=30.0):
+    """A real MP4 (OpenCV's muxer, mp4v) of ``frames_bgr``; its bytes."""
+    h, w = frames_bgr[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    assert writer.isOpened(), "OpenCV cannot write mp4v here"
+    for f in frames_bgr:
+        writer.write(f)
+    writer.release()
+    return path.read_bytes()

@@ -230,6 +230,47 @@ def _():
         cv2.__version__, len(read), float(p1[0, 0, 0] - 40.0))
 
 
+@check("a phone's turned clip: the tracker reads the frames as this Blender shows them")
+def _():
+    from pathlib import Path
+
+    import numpy as np
+    helpers = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "helpers")
+    sys.path.insert(0, helpers)
+    try:
+        import lens_movie
+    finally:
+        sys.path.remove(helpers)
+    camera_io = importlib.import_module(MODULE + ".videomocap_addon.camera_io")
+    video = importlib.import_module(MODULE + ".solvers.tracking.video")
+    w, h = 160, 120
+    upright = []
+    for i in range(3):
+        img = np.zeros((h, w, 3), np.uint8)
+        img[:40, :40] = 255       # white top-left, grey top-right: no turn or mirror equals another
+        img[:40, -40:] = 120
+        upright.append(img)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "IMG_0005.MOV")
+        stored = lens_movie.stored_turned(upright, 90)
+        data = lens_movie.write_movie(Path(tmp) / "stored.mp4", stored)
+        with open(path, "wb") as fh:
+            fh.write(lens_movie.with_display_rotation(data, 90))
+        clip = bpy.data.movieclips.load(path)
+        shown = tuple(clip.size)
+        rotation = camera_io.shown_rotation(clip)
+        image = bpy.data.images.load(path)
+        blender = np.array(image.pixels[:]).reshape(image.size[1], image.size[0], 4)[::-1, :, :3] * 255
+        ours = next(video.read_frames(path, 1, 1, shown[0], shown[1], rotation))[1][:, :, ::-1]
+        bpy.data.images.remove(image)
+        bpy.data.movieclips.remove(clip)
+    assert ours.shape == blender.shape, (ours.shape, blender.shape)
+    diff = float(np.abs(ours - blender).mean())
+    assert diff < 3.0, diff
+    return "Blender shows {}x{}, the capture's rotation_deg {}, mean difference {:.2f} of 255".format(
+        shown[0], shown[1], rotation, diff)
+
+
 @check("every operator the add-on defines is registered")
 def _():
     package_dir = os.path.join(repo_directory(), PKG_ID, "videomocap_addon")

@@ -392,6 +392,40 @@ def _doc(scene):
     return json.loads(Path(scene.capture_path).read_text())
 
 
+def test_a_phone_s_portrait_clip_tracks_as_the_upright_one(scene, tmp_path):
+    """The scene's clip as a phone stores a portrait one (on its side, a quarter-turn display
+    rotation in its track matrix): annotated as Blender 4.4 on shows it (upright), the
+    tracker reads it turned and tracks as well as from the same clip stored upright."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "_vm_test_load", Path(__file__).resolve().parents[1] / "helpers" / "load.py")
+    load = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(load)
+    lm = load.helper("lens_movie")
+    doc = _doc(scene)
+    cap = cv2.VideoCapture(str(Path(scene.capture_path).parent / doc["video"]["path"]))
+    frames = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    upright = tmp_path / "upright.mp4"
+    lm.write_movie(upright, frames)
+    phone = tmp_path / "IMG_0003.MOV"
+    phone.write_bytes(lm.with_display_rotation(lm.write_movie(tmp_path / "stored.mp4",
+                                                              lm.stored_turned(frames, 90)), 90))
+    errors = {}
+    for label, path in (("upright", upright), ("phone", phone)):
+        doc["video"]["path"] = str(path)
+        out = track_capture(_parse(doc, scene), Log())
+        errors[label] = _errors(out, scene.ground_truth)
+    assert len(errors["phone"]) >= 0.8 * 27 * len(LEGS)
+    assert errors["phone"].mean() < 3.0
+    assert abs(errors["phone"].mean() - errors["upright"].mean()) < 0.3
+
+
 def _parse(doc, scene):
     return parse_capture(doc, str(Path(scene.capture_path).parent))
 
