@@ -24,7 +24,8 @@ import re
 import struct
 from dataclasses import dataclass
 
-__all__ = ["LensMetadata", "read_lens_metadata", "read_display_rotation", "focal_px_from_equivalent",
+__all__ = ["LensMetadata", "read_lens_metadata", "read_display_rotation", "read_frame_durations",
+           "focal_px_from_equivalent",
            "equivalent_from_focal_px", "FULL_FRAME_DIAGONAL_MM", "KEY_35MM", "KEY_LENS_MODEL"]
 
 KEY_35MM = "com.apple.quicktime.camera.focal_length.35mm_equivalent"
@@ -270,22 +271,27 @@ def read_lens_metadata(path):
     return LensMetadata(mm, lens, make, model, found_what.source, note)
 
 
-def _video_track_header(moov):
-    """The ``tkhd`` payload ``(start, end)`` of the movie's first video track, or None."""
+def _child(data, start, end, kind):
+    """``(start, end)`` of the first ``kind`` box among ``data[start:end]``'s, or None."""
+    return next(((a, b) for k, a, b in _boxes(data, start, end) if k == kind), None)
+
+
+def _video_track(moov):
+    """``(trak, mdia)`` payloads ``((start, end), (start, end))`` of the first video track, or None."""
     for kind, a, b in _boxes(moov, 8, len(moov)):
         if kind != b"trak":
             continue
-        tkhd, video = None, False
-        for k, c, d in _boxes(moov, a, b):
-            if k == b"tkhd":
-                tkhd = (c, d)
-            elif k == b"mdia":
-                for k2, e, g in _boxes(moov, c, d):
-                    if k2 == b"hdlr" and g - e >= 12 and moov[e + 8:e + 12] == b"vide":
-                        video = True
-        if video and tkhd is not None:
-            return tkhd
+        mdia = _child(moov, a, b, b"mdia")
+        hdlr = mdia and _child(moov, *mdia, b"hdlr")
+        if hdlr and hdlr[1] - hdlr[0] >= 12 and moov[hdlr[0] + 8:hdlr[0] + 12] == b"vide":
+            return (a, b), mdia
     return None
+
+
+def _video_track_header(moov):
+    """The ``tkhd`` payload ``(start, end)`` of the movie's first video track, or None."""
+    track = _video_track(moov)
+    return track and _child(moov, *track[0], b"tkhd")
 
 
 def read_display_rotation(path):
@@ -322,3 +328,53 @@ def read_display_rotation(path):
     if abs(angle - round(angle / 90.0) * 90) > 1.0 or m[0] * m[4] - m[1] * m[3] <= 0:
         return None             # a skew, or a mirror: no player turns by it alone
     return quarter, int(round(width)), int(round(height))
+
+
+def read_frame_durations(path):
+    """How long each frame of a movie's first video track lasts (its ``stts`` table).
+
+    Returns
+    -------
+    (float, float, int) or None
+        ``(shortest, longest, frames)``: the shortest and longest frame duration
+        (seconds) and the number of frames; None when the file is not a movie with a
+        video track.  A phone records at a variable rate (longest well above
+        shortest); a constant-rate file has them equal.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            moov, _ = _top_level(f, os.path.getsize(path))
+    except OSError:
+        return None
+    track = moov and _video_track(moov)
+    if not track:
+        return None
+    mdia = track[1]
+    mdhd = _child(moov, *mdia, b"mdhd")
+    minf = _child(moov, *mdia, b"minf")
+    stbl = minf and _child(moov, *minf, b"stbl")
+    stts = stbl and _child(moov, *stbl, b"stts")
+    if not (mdhd and stts) or stts[1] - stts[0] < 8:
+        return None
+    a = mdhd[0]
+    at = a + (20 if moov[a] == 1 else 12)
+    if at + 4 > mdhd[1]:
+        return None
+    timescale = struct.unpack(">I", moov[at:at + 4])[0]
+    count = struct.unpack(">I", moov[stts[0] + 4:stts[0] + 8])[0]
+    entries = []
+    for i in range(count):
+        p = stts[0] + 8 + 8 * i
+        if p + 8 > stts[1]:
+            break
+        n, delta = struct.unpack(">II", moov[p:p + 8])
+        if n:
+            entries.append((n, delta))
+    if not timescale or not entries:
+        return None
+    deltas = [d for _, d in entries]
+    # the last sample's duration is often a muxer's guess: leave it out when there are more
+    if len(entries) > 1 and entries[-1][0] == 1:
+        deltas = deltas[:-1]
+    return min(deltas) / timescale, max(deltas) / timescale, sum(n for n, _ in entries)

@@ -22,7 +22,8 @@ import os
 
 import numpy as np
 
-from ..solvers.video_metadata import read_display_rotation, read_lens_metadata
+from ..solvers.formats.video import VARIABLE_RATE_RATIO
+from ..solvers.video_metadata import read_display_rotation, read_frame_durations, read_lens_metadata
 from . import conversions as conv
 
 
@@ -34,13 +35,12 @@ def _pose(r, t):
     return {"R": np.asarray(r).tolist(), "t": np.asarray(t).tolist()}
 
 
-_STATED_LENS = {}
+_FILE_FACTS = {}
 
 
-def stated_lens(clip):
-    """What the clip's movie file states about its lens (``solvers.video_metadata``:
-    an iPhone's 35 mm equivalent), or None for an image sequence or a missing file.
-    Read once per version of the file (the panel asks at every redraw)."""
+def _movie_fact(clip, read):
+    """``read(path)`` of the clip's movie file, or None for an image sequence or a missing
+    file; read once per version of the file (the panels ask at every redraw)."""
     import bpy
 
     if clip is None or clip.source != 'MOVIE':
@@ -50,12 +50,29 @@ def stated_lens(clip):
         st = os.stat(path)
     except OSError:
         return None
-    key = (path, st.st_mtime_ns, st.st_size)
-    if key not in _STATED_LENS:
-        if len(_STATED_LENS) > 32:
-            _STATED_LENS.clear()
-        _STATED_LENS[key] = read_lens_metadata(path)
-    return _STATED_LENS[key]
+    key = (read.__name__, path, st.st_mtime_ns, st.st_size)
+    if key not in _FILE_FACTS:
+        if len(_FILE_FACTS) > 64:
+            _FILE_FACTS.clear()
+        _FILE_FACTS[key] = read(path)
+    return _FILE_FACTS[key]
+
+
+def stated_lens(clip):
+    """What the clip's movie file states about its lens (``solvers.video_metadata``:
+    an iPhone's 35 mm equivalent), or None for an image sequence or a missing file."""
+    return _movie_fact(clip, read_lens_metadata)
+
+
+def variable_rate_warning(clip):
+    """A warning (str) when the clip's movie has frames lasting far longer than others (a
+    phone's variable frame rate: dropped or held frames), else None."""
+    durations = _movie_fact(clip, read_frame_durations)
+    if durations is None or not durations[0] > 0 or durations[1] < VARIABLE_RATE_RATIO * durations[0]:
+        return None
+    return (f"the clip's frame rate varies (frames last {1000 * durations[0]:.0f} to {1000 * durations[1]:.0f} "
+            "ms, as phones record): Blender's frame numbers and the tracker's images may drift apart after a "
+            "long frame; convert it to a constant rate first (e.g. ffmpeg -i IN -vf fps=30 OUT.mp4)")
 
 
 # Blender shows a movie turned by the rotation its metadata records from this version on:
@@ -74,9 +91,7 @@ def shown_rotation(clip):
     Blender version."""
     import bpy
 
-    if clip is None or clip.source != 'MOVIE':
-        return None
-    found = read_display_rotation(bpy.path.abspath(clip.filepath, library=clip.library))
+    found = _movie_fact(clip, read_display_rotation)
     if found is None or found[0] == 0:
         return None
     rotation, width, height = found
@@ -386,6 +401,9 @@ def camera_warnings(scene, clip, settings, actors=None):
     except CameraError as err:
         return [("ERROR", str(err))]
     tcam = clip.tracking.camera
+    rate = variable_rate_warning(clip)
+    if rate:
+        out.append(("WARNING", rate))
     if abs(tcam.pixel_aspect - 1.0) > 1e-6:
         out.append(("ERROR", f"pixel aspect is {tcam.pixel_aspect:g}: set Track > Camera > "
                     "Pixel Aspect to 1 (the capture needs square pixels)"))

@@ -1,11 +1,14 @@
 """Check that a capture's video file exists and matches the capture."""
 
+from ..video_metadata import read_frame_durations
 from ._fields import show
 from .capture import VIDEO_FIRST_FRAME
 from .errors import DocumentError
 
 __all__ = ["validate_video", "video_frame_index", "video_rotation", "open_stored", "ROTATE_CODES"]
 
+# a frame lasting this much longer than the shortest is a dropped or held frame, not jitter
+VARIABLE_RATE_RATIO = 1.5
 # cv2.rotate's codes for a clockwise rotation (degrees); filled on first use (cv2 is heavy)
 ROTATE_CODES = {}
 
@@ -127,6 +130,13 @@ def validate_video(capture, log=None):
                   else f"its first frame numbered {VIDEO_FIRST_FRAME}")
         raise DocumentError("video.path", f"the video has {frames} but the capture spans "
                                           f"{v.frame_start}..{v.frame_end} (video.frame_start, video.frame_end)")
+    durations = read_frame_durations(path) if log is not None else None
+    if durations is not None and durations[0] > 0 and durations[1] >= VARIABLE_RATE_RATIO * durations[0]:
+        log.warning(f"the video's frame rate varies (frames last {1000 * durations[0]:.0f} to "
+                    f"{1000 * durations[1]:.0f} ms, as phones record): the tracker reads frames in order, "
+                    "so after a long frame its images may drift from the annotating tool's frame numbers; "
+                    "convert the video to a constant rate (e.g. ffmpeg -i IN -vf fps=30 OUT.mp4) and "
+                    "annotate that")
     if log is not None and fps > 0 and abs(fps - v.fps) > 0.01 * v.fps:
         log.warning(f"the video runs at {fps:g} fps but the capture says {v.fps:g} (video.fps); "
                     "the capture's rate is used for the physics")

@@ -336,3 +336,27 @@ def test_a_phone_s_turned_clip_is_exported_as_this_blender_shows_it(addon, empty
     ours = next(read_frames(str(path), 1, 1, shown[0], shown[1], video_rotation(capture)))[1][:, :, ::-1]
     assert ours.shape == blender.shape
     assert np.abs(ours - blender).mean() < 3.0
+
+
+def test_a_variable_frame_rate_clip_is_warned_of_in_the_camera_panel(addon, empty_scene, tmp_path):
+    """A phone's held frame (one frame lasting two): the Camera panel's warnings (and the
+    export's) say the rate varies and how to convert; the constant-rate clip has none."""
+    import importlib.util
+    from pathlib import Path
+
+    from videomocap.videomocap_addon import camera_io
+    spec = importlib.util.spec_from_file_location(
+        "_vm_test_load", Path(__file__).resolve().parents[1] / "helpers" / "load.py")
+    load = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(load)
+    lm = load.helper("lens_movie")
+    frames = [np.full((H, W, 3), 20 * i, np.uint8) for i in range(4)]
+    data = lm.write_movie(tmp_path / "cfr.mp4", frames)
+    (tmp_path / "vfr.mp4").write_bytes(lm.with_frame_durations(data, [512, 512, 1024, 512]))
+    settings = empty_scene.videomocap
+    for name, varies in (("cfr.mp4", False), ("vfr.mp4", True)):
+        clip = bpy.data.movieclips.load(str(tmp_path / name))
+        said = [m for level, m in camera_io.camera_warnings(empty_scene, clip, settings)
+                if "frame rate varies" in m]
+        assert bool(said) == varies, said
+    assert "33 to 67 ms" in said[0] and "constant rate" in said[0]

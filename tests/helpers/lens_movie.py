@@ -121,3 +121,23 @@ def write_movie(path, frames_bgr, fps=30.0):
         writer.write(f)
     writer.release()
     return path.read_bytes()
+
+
+def with_frame_durations(data, deltas):
+    """``data`` (a movie whose first track is its video, its movie box last) with the video
+    track's frames lasting ``deltas`` (units of the track's timescale): a phone's variable
+    frame rate."""
+    path = [b"moov", b"trak", b"mdia", b"minf", b"stbl", b"stts"]
+    chain, start, end = [], 0, len(data)
+    for kind in path:
+        box_ = [b for b in top_boxes(data, start, end) if b[0] == kind][0]
+        chain.append(box_)
+        start, end = box_[2], box_[3]
+    assert chain[0][3] == len(data), "the movie box is expected last"
+    payload = b"\0\0\0\0" + struct.pack(">I", len(deltas)) + b"".join(struct.pack(">II", 1, d) for d in deltas)
+    stts = chain[-1]
+    grow = len(payload) - (stts[3] - stts[2])
+    out = bytearray(data[:stts[2]] + payload + data[stts[3]:])
+    for _kind, head, _a, _b in chain:
+        out[head:head + 4] = struct.pack(">I", struct.unpack(">I", data[head:head + 4])[0] + grow)
+    return bytes(out)

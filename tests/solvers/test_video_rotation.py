@@ -114,3 +114,27 @@ def test_the_field_is_checked_and_written_back(tmp_path):
     assert capture.video.rotation_deg == 270
     assert capture_to_dict(capture)["video"]["rotation_deg"] == 270
     assert "rotation_deg" not in capture_to_dict(parse_capture(capture_doc(tmp_path / "x.mov", W, H)))["video"]
+
+
+def test_a_variable_frame_rate_is_read_and_warned_of(tmp_path):
+    """A phone's held frame (one lasting two): the tracker's check says the rate varies and
+    how to convert; a constant-rate movie gets no such warning."""
+    from solvers.log import Log
+    from solvers.video_metadata import read_frame_durations
+
+    data = lm.write_movie(tmp_path / "cfr.mp4", upright_frames())
+    assert read_frame_durations(tmp_path / "cfr.mp4")[:2] == pytest.approx((1 / 30, 1 / 30))
+    moov = [b for b in lm.top_boxes(data, 0, len(data)) if b[0] == b"moov"][0]
+    assert moov[3] == len(data)
+    vfr = tmp_path / "vfr.mp4"
+    timescale_delta = 512          # OpenCV's muxer: timescale 15360 at 30 fps
+    vfr.write_bytes(lm.with_frame_durations(data, [timescale_delta, 2 * timescale_delta, timescale_delta]))
+    shortest, longest, frames = read_frame_durations(vfr)
+    assert frames == 3 and longest == pytest.approx(2 * shortest)
+    for path, varies in ((tmp_path / "cfr.mp4", False), (vfr, True)):
+        log = Log()
+        validate_video(parse_capture(capture_doc(path, W, H)), log)
+        said = [text for _, text in log.messages if "frame rate varies" in text]
+        assert bool(said) == varies
+        if varies:
+            assert "constant rate" in said[0] and "ffmpeg" in said[0]
