@@ -288,6 +288,16 @@ def _video_track(moov):
     return None
 
 
+def _movie_box(path):
+    """The bytes of the file's ``moov`` box, or None (not a movie, or unreadable)."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            return _top_level(f, os.path.getsize(path))[0]
+    except OSError:
+        return None
+
+
 def _video_track_header(moov):
     """The ``tkhd`` payload ``(start, end)`` of the movie's first video track, or None."""
     track = _video_track(moov)
@@ -305,16 +315,9 @@ def read_display_rotation(path):
         track's size before it (pixels); None when the file is not a movie with a
         video track, or its matrix is not a quarter-turn rotation.
     """
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            moov, _ = _top_level(f, os.path.getsize(path))
-    except OSError:
-        return None
-    if moov is None:
-        return None
-    where = _video_track_header(moov)
-    if where is None:
+    moov = _movie_box(path)
+    where = moov and _video_track_header(moov)
+    if not where:
         return None
     a, b = where
     version = moov[a]
@@ -341,12 +344,7 @@ def read_frame_durations(path):
         video track.  A phone records at a variable rate (longest well above
         shortest); a constant-rate file has them equal.
     """
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            moov, _ = _top_level(f, os.path.getsize(path))
-    except OSError:
-        return None
+    moov = _movie_box(path)
     track = moov and _video_track(moov)
     if not track:
         return None

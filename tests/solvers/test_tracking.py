@@ -26,6 +26,7 @@ from solvers.tracking.objective import SegmentProblem
 from solvers.tracking.occlusion import point_confidence
 from solvers.tracking.pipeline import segments_to_track, stale_segments, track_capture
 from solvers.tracking.segment import TrackOptions, _strides, _templates, track_segment
+from solvers.tracking.video import read_frames
 
 REPO = Path(__file__).resolve().parents[2]
 M = DEFAULT_BINS.count
@@ -403,14 +404,9 @@ def test_a_phone_s_portrait_clip_tracks_as_the_upright_one(scene, tmp_path):
     spec.loader.exec_module(load)
     lm = load.helper("lens_movie")
     doc = _doc(scene)
-    cap = cv2.VideoCapture(str(Path(scene.capture_path).parent / doc["video"]["path"]))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
+    v = doc["video"]
+    frames = [img for _, img in read_frames(str(Path(scene.capture_path).parent / v["path"]), v["frame_start"],
+                                           v["frame_end"], v["width"], v["height"])]
     upright = tmp_path / "upright.mp4"
     lm.write_movie(upright, frames)
     phone = tmp_path / "IMG_0003.MOV"
