@@ -22,8 +22,8 @@ import os
 
 import numpy as np
 
-from ..solvers.formats.video import VARIABLE_RATE_RATIO
-from ..solvers.video_metadata import read_display_rotation, read_frame_durations, read_lens_metadata
+from ..solvers.formats.video import varying_frame_durations
+from ..solvers.video_metadata import read_display_rotation, read_lens_metadata
 from . import conversions as conv
 
 
@@ -67,8 +67,8 @@ def stated_lens(clip):
 def variable_rate_warning(clip):
     """A warning (str) when the clip's movie has frames lasting far longer than others (a
     phone's variable frame rate: dropped or held frames), else None."""
-    durations = _movie_fact(clip, read_frame_durations)
-    if durations is None or not durations[0] > 0 or durations[1] < VARIABLE_RATE_RATIO * durations[0]:
+    durations = _movie_fact(clip, varying_frame_durations)
+    if durations is None:
         return None
     return (f"the clip's frame rate varies (frames last {1000 * durations[0]:.0f} to {1000 * durations[1]:.0f} "
             "ms, as phones record): Blender's frame numbers and the tracker's images may drift apart after a "

@@ -5,7 +5,8 @@ from ._fields import show
 from .capture import VIDEO_FIRST_FRAME
 from .errors import DocumentError
 
-__all__ = ["validate_video", "video_frame_index", "video_rotation", "open_stored", "ROTATE_CODES"]
+__all__ = ["validate_video", "video_frame_index", "video_rotation", "varying_frame_durations", "open_stored",
+           "ROTATE_CODES", "VARIABLE_RATE_RATIO"]
 
 # a frame lasting this much longer than the shortest is a dropped or held frame, not jitter
 VARIABLE_RATE_RATIO = 1.5
@@ -16,6 +17,16 @@ ROTATE_CODES = {}
 def video_frame_index(frame):
     """Return the 0-based index in the video file of the clip's frame number ``frame``."""
     return int(frame) - VIDEO_FIRST_FRAME
+
+
+def varying_frame_durations(path):
+    """``(shortest, longest)`` frame duration (seconds) of a movie whose frame rate varies: a
+    frame lasts :data:`VARIABLE_RATE_RATIO` times the shortest or more (a phone's held or
+    dropped frame); None for a constant rate, or a file that is not a movie."""
+    durations = read_frame_durations(path)
+    if durations is None or not durations[0] > 0 or durations[1] < VARIABLE_RATE_RATIO * durations[0]:
+        return None
+    return durations[0], durations[1]
 
 
 def open_stored(path):
@@ -130,8 +141,8 @@ def validate_video(capture, log=None):
                   else f"its first frame numbered {VIDEO_FIRST_FRAME}")
         raise DocumentError("video.path", f"the video has {frames} but the capture spans "
                                           f"{v.frame_start}..{v.frame_end} (video.frame_start, video.frame_end)")
-    durations = read_frame_durations(path) if log is not None else None
-    if durations is not None and durations[0] > 0 and durations[1] >= VARIABLE_RATE_RATIO * durations[0]:
+    durations = varying_frame_durations(path) if log is not None else None
+    if durations is not None:
         log.warning(f"the video's frame rate varies (frames last {1000 * durations[0]:.0f} to "
                     f"{1000 * durations[1]:.0f} ms, as phones record): the tracker reads frames in order, "
                     "so after a long frame its images may drift from the annotating tool's frame numbers; "
