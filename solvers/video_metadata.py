@@ -217,9 +217,8 @@ def _top_level(f, size):
             moov = f.read(box)
         elif kind == b"uuid" and box - skip <= MAX_MOOV_BYTES:
             f.seek(pos + skip)
-            payload = f.read(box - skip)
-            if payload[:16] == XMP_UUID:
-                xmp.append(payload[16:])
+            if f.read(16) == XMP_UUID:      # other uuid boxes (a camera's own data) are not read
+                xmp.append(f.read(box - skip - 16))
         pos += box
     return moov, xmp
 

@@ -23,7 +23,7 @@ import os
 import numpy as np
 
 from ..solvers.formats.video import varying_frame_durations
-from ..solvers.video_metadata import read_display_rotation, read_lens_metadata
+from ..solvers.video_metadata import LensMetadata, read_display_rotation, read_lens_metadata
 from . import conversions as conv
 
 
@@ -60,8 +60,13 @@ def _movie_fact(clip, read):
 
 def stated_lens(clip):
     """What the clip's movie file states about its lens (``solvers.video_metadata``:
-    an iPhone's 35 mm equivalent), or None for an image sequence or a missing file."""
-    return _movie_fact(clip, read_lens_metadata)
+    an iPhone's 35 mm equivalent); empty, its note saying why, for an image sequence or
+    a missing file."""
+    lens = _movie_fact(clip, read_lens_metadata)
+    if lens is None:
+        name = clip.name if clip is not None else "no clip"
+        return LensMetadata(note=f"clip '{name}' is not a movie file that opens, so it states no lens")
+    return lens
 
 
 def variable_rate_warning(clip):

@@ -303,7 +303,7 @@ class VIDEOMOCAP_PT_camera(_Panel, bpy.types.Panel):
             # states, else 1.1 x the longer image side, 38 mm full-frame for 4:3, 41 mm for
             # 16:9 (docs/design/keyframes.md, "Session 11" and "Session 26")
             lens = camera_io.stated_lens(clip)
-            if lens is not None and lens.equivalent_mm is not None:
+            if lens.equivalent_mm is not None:
                 col.label(text=f"Video states a {lens.equivalent_mm:g} mm lens", icon='CHECKMARK')
                 if lens.lens_model:
                     col.label(text=lens.lens_model)

@@ -15,7 +15,7 @@ import numpy as np
 from .. import names
 from ..formats import DocumentError
 from ..skeleton import default_sole_heights
-from ..video_metadata import read_lens_metadata
+from ..video_metadata import LensMetadata, read_lens_metadata
 
 __all__ = ["HINT_NONE", "HINT_CHILD_FARTHER", "HINT_CHILD_NEARER", "HINT_PARALLEL", "HINT_CODES",
            "MIN_POINTS", "DEFAULT_ANNOTATION_SIGMA_PX", "GroundContact", "StationaryContact", "DistanceContact",
@@ -131,11 +131,11 @@ class KeyframeProblem:
     world_up : (ndarray (3,), float) or None
         A static camera of unknown pose: the world's up in camera axes and its
         uncertainty (degrees) when measured (``camera.world_up``).
-    lens : LensMetadata or None
+    lens : LensMetadata
         An unknown focal length: what the video file states about its lens
-        (``solvers.video_metadata``); its 35 mm equivalent is the focal
-        length's first guess.  None when the focal length is given or there is
-        no video file.
+        (``solvers.video_metadata``); its 35 mm equivalent, when stated, is the
+        focal length's first guess.  Empty when the focal length is given or
+        there is no video file.
     """
 
     frames: np.ndarray
@@ -159,7 +159,7 @@ class KeyframeProblem:
     sole_heights: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     sole_lift: np.ndarray = field(default_factory=lambda: np.zeros(2))
     world_up: tuple | None = None
-    lens: object = None
+    lens: LensMetadata = field(default_factory=LensMetadata)
 
     @property
     def K(self):
@@ -356,6 +356,8 @@ def build_problem(capture, actor_index=0):
 def _lens(capture, focal):
     """What the video file says about its lens, when the focal length is unknown."""
     path = capture.video_file()
-    if focal is not None or not path or not os.path.isfile(path):
-        return None
+    if focal is not None:
+        return LensMetadata()
+    if not path or not os.path.isfile(path):
+        return LensMetadata(note="the capture names no video file to read a lens from")
     return read_lens_metadata(path)

@@ -94,7 +94,7 @@ def focal_guess(problem):
     """First guess of an unknown focal length (pixels): the lens the video file states
     (``problem.lens``, its 35 mm equivalent), else a normal lens (about 40 mm full-frame)."""
     lens = problem.lens
-    if lens is not None and lens.equivalent_mm is not None:
+    if lens.equivalent_mm is not None:
         return focal_px_from_equivalent(lens.equivalent_mm, *problem.image_size)
     return 1.1 * float(max(problem.image_size))
 
@@ -102,12 +102,12 @@ def focal_guess(problem):
 def focal_source(problem):
     """Where an unknown focal length's first guess came from, in a sentence."""
     lens = problem.lens
-    if lens is not None and lens.equivalent_mm is not None:
+    if lens.equivalent_mm is not None:
         who = lens.describe()
         return (f"the video's stated lens: a {lens.equivalent_mm:g} mm equivalent ({lens.source}"
                 + (f"; {who}" if who else "") + ")")
     return ("a normal lens, 1.1 x the image's larger side (about 40 mm in full-frame terms)"
-            + (f"; {lens.note}" if lens is not None and lens.note else ""))
+            + (f"; {lens.note}" if lens.note else ""))
 
 
 def scale_setup(problem):
@@ -556,16 +556,16 @@ def _focal_warning(problem, X, R, t, rel, held_px=None):
     fix = "enter camera.focal_px if it is known"
     if held_px is None:
         return f"focal length {kind} (about ±{100 * rel:.0f} %): {why}; {fix}"
-    mm = equivalent_from_focal_px(held_px, *problem.image_size)
     how = (f"the annotations would determine it to about ±{100 * rel:.0f} %, but with noisy points the "
            "solve does not search it" if kind == "determined" else
            f"the annotations leave it {kind} (about ±{100 * rel:.0f} %): {why}")
     lens = problem.lens
-    if lens is not None and lens.equivalent_mm is not None:
+    if lens.equivalent_mm is not None:
         return (f"focal length not measured: held at the video's stated lens, {held_px:.0f} px (a "
                 f"{lens.equivalent_mm:g} mm equivalent, from its {lens.source}); {how}; if the clip was "
                 "cropped or stabilised after recording, enter camera.focal_px (or measure it with Focal Length "
                 "from Lines in the add-on)")
+    mm = equivalent_from_focal_px(held_px, *problem.image_size)
     return (f"focal length not measured: held at its first guess, {held_px:.0f} px (a {mm:.0f} mm lens in "
             f"full-frame terms); {how}; {fix} (the lens's focal length, or Static, Known Focal in the add-on, "
             "or measure it there with Focal Length from Lines)")

@@ -543,8 +543,7 @@ def _steps(bpy, checks):
     _snap(bpy, "annotate_phone_lens.png", checks)
     stated = camera_io.stated_lens(phone)
     checks.check("the phone clip's stated lens is read in the real Blender",
-                 stated is not None and stated.equivalent_mm == truth["phone_equivalent_mm"],
-                 stated.note if stated is not None else "not a movie clip")
+                 stated.equivalent_mm == truth["phone_equivalent_mm"], stated.note)
     with _override(bpy):
         bpy.ops.videomocap.focal_from_equivalent(from_video=True)
     got = phone.tracking.camera.focal_length_pixels

@@ -186,7 +186,7 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
 
     def invoke(self, context, event):
         lens = camera_io.stated_lens(capture_io.active_clip(context))
-        if lens is not None and lens.equivalent_mm is not None:
+        if lens.equivalent_mm is not None:
             self.equivalent_mm = lens.equivalent_mm
         return context.window_manager.invoke_props_dialog(self)
 
@@ -194,7 +194,7 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
         layout = self.layout
         layout.prop(self, "equivalent_mm")
         lens = camera_io.stated_lens(capture_io.active_clip(context))
-        if lens is not None and lens.equivalent_mm is not None:
+        if lens.equivalent_mm is not None:
             layout.label(text=f"The video states {lens.equivalent_mm:g} mm", icon='CHECKMARK')
             if lens.describe():
                 layout.label(text=lens.describe())
@@ -207,10 +207,8 @@ class VIDEOMOCAP_OT_focal_from_equivalent(_ClipOperator, bpy.types.Operator):
         tcam = clip.tracking.camera
         if self.from_video:
             lens = camera_io.stated_lens(clip)
-            if lens is None or lens.equivalent_mm is None:
-                self.report({'ERROR'}, (lens.note if lens is not None else
-                                        f"clip '{clip.name}' is not a movie file, so it states no lens")
-                            + "; enter the 35 mm equivalent by hand")
+            if lens.equivalent_mm is None:
+                self.report({'ERROR'}, lens.note + "; enter the 35 mm equivalent by hand")
                 return {'CANCELLED'}
             self.equivalent_mm = lens.equivalent_mm
         try:
