@@ -67,7 +67,7 @@ sys.path.insert(0, str(ROOT))
 
 from solvers import dynamics, names  # noqa: E402
 from solvers.formats import parse_capture  # noqa: E402
-from solvers.interpolation import dynamics_link  # noqa: E402
+from solvers.interpolation import dynamics_link, framemodel  # noqa: E402
 from solvers.interpolation import problem as pr  # noqa: E402
 from solvers.interpolation import relax  # noqa: E402
 from solvers.interpolation.pipeline import interpolate  # noqa: E402
@@ -137,16 +137,33 @@ def scene(motion, seed=0, key_fraction=0.035, estimated=False, track_noise_px=No
     return capture, truth, keyframe_result_from_truth(capture, truth)
 
 
-def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=None):
+def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=None, toe_roll_s=0.0):
+    """``toe_roll_s``: the method's ``Settings.toe_roll_s``; over those frames before a
+    take-off the ball rolls about its toe tip, and the tip's slide (about its mean over
+    them) is measured instead."""
     X = forward_kinematics(q, lengths)
     err = float(np.linalg.norm(X - truth.points, axis=-1).mean()) * 100.0
     slides, pen = [], 0.0
-    for c in capture.actors[0].contacts:
+    contacts = capture.actors[0].contacts
+    frames = np.arange(1, len(q) + 1)
+    rolls = pr.toe_roll_frames(frames, [c for c in contacts if c.kind == "ground"],
+                               [c for c in contacts if c.kind == "fixed"], 1.0 / capture.video.fps,
+                               toe_roll_s)
+    for c in contacts:
         if c.kind != "ground":
             continue
         j = names.POINT_INDEX[c.point]
-        p = X[c.start - 1:c.end, j]
+        f = np.arange(c.start, c.end + 1)
+        roll = np.isin(f, sorted(rolls.get(c.point, ())))
+        p = X[c.start - 1:c.end, j][~roll]
         slides.extend(np.linalg.norm(p[:, :2] - p[:, :2].mean(0), axis=1))
+        if roll.any():
+            # the rolling ball's contact is its tip: its slide about its own mean, as a phase's
+            side = c.point[-2:]
+            i = f[roll] - 1
+            tip = framemodel.tip_position(X[i, j], X[i, names.POINT_INDEX["ankle" + side]], lengths, side,
+                                          sole["toe"])
+            slides.extend(np.linalg.norm(tip[:, :2] - tip[:, :2].mean(0), axis=1))
     for point in names.FOOT_CONTACT_POINTS:
         h = sole["ankle" if point.startswith("ankle") else "toe"]
         pen = max(pen, float(np.max(h - X[:, names.POINT_INDEX[point], 2])))
@@ -198,7 +215,8 @@ def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=No
         # today, not if a stage ever solves them again (docs/design/patches/stance_soles.patch)
         rows[label] = metrics(a.dof_values, truth, np.array([a.bone_lengths_m[b] for b in names.BONES]),
                               mass, a.extra["sole_heights_m"], capture, T,
-                              d["status"], None if root is None else 100.0 * root / (mass * G))
+                              d["status"], None if root is None else 100.0 * root / (mass * G),
+                              settings.toe_roll_s)
     if not estimated:
         # the same method on exact tracks: how near a motion that obeys the physics model can
         # come to this recording (its own flight |a-g| is in the "recording" row)
@@ -209,7 +227,8 @@ def run_motion(name, quick, overrides=None, estimated=False, seed=0, contacts=No
         root = a.diagnostics.get("root_residual_force_N_max")
         rows["exact tracks"] = metrics(a.dof_values, truth, lengths, mass, sole, cap0,
                                        time.perf_counter() - t0, a.diagnostics["status"],
-                                       None if root is None else 100.0 * root / (mass * G))
+                                       None if root is None else 100.0 * root / (mass * G),
+                                       pr.Settings(**over).toe_roll_s)
     rows["recording"] = metrics(truth.q[frames - 1], truth, truth.lengths, mass, truth.sole_heights,
                                 capture, 0.0, "-")
     info = (f"{name}: {motion.n_frames} frames at 30 fps, {len(keys)} keyframes "
@@ -253,7 +272,6 @@ def timed(fn, repeat):
 
 
 def speed(repeat):
-    from solvers.interpolation import framemodel
     from solvers.interpolation.solve import default_workers
     motion = load("cmu", quick=False)
     mode = "frame Functions: " + framemodel.frame_mode()

@@ -141,8 +141,9 @@ def build_parser():
     r.add_argument("--soft-ends", type=float, default=None, metavar="S",
                    help="how long (s) the first and last frames of a contact that hands the weight "
                         "over may find the foot above the floor, not pushing (default 0.03, and 0.10 "
-                        "before a held key pose whose foot has already lifted; 0 holds every marked "
-                        "contact frame)")
+                        "before a held key pose whose foot has already lifted; a ball pushing off "
+                        "into a flight rolls up about its toe tip over its last 0.10 s); 0 holds "
+                        "every marked contact frame")
     r.add_argument("--loosen", type=float, default=None, metavar="F",
                    help="a segment whose motion reprojects more than F times the pixel noise from "
                         "the images is solved again with a fifth of the smoothing (default 1.5; 0: "
@@ -511,6 +512,7 @@ def _physics_settings(args):
         if args.soft_ends == 0:
             # "holds every marked contact frame": the roll-off before a lifted key pose too
             out["contact_roll_off_s"] = 0.0
+            out["toe_roll_s"] = 0.0
     if args.loosen is not None:
         if not 0 <= args.loosen < 1e3:
             raise _Exit(EXIT_INVALID, f"--loosen {args.loosen}: expected a factor >= 0 (e.g. 1.5, or 0)")

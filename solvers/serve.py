@@ -241,6 +241,7 @@ class Server:
             settings["contact_soft_ends_s"] = float(soft)
             if soft == 0:
                 settings["contact_roll_off_s"] = 0.0      # as reconstruct --soft-ends 0
+                settings["toe_roll_s"] = 0.0
         capture = cli._load(capture_path, "capture")
         runner.source = capture_path
         cli._check_output(output, capture_path)

@@ -207,7 +207,8 @@ class VIDEOMOCAP_PG_scene(bpy.types.PropertyGroup):
                     "tend to begin a frame early; measured on walking without smoothed forces: "
                     "ground force error 48 % instead of 64 % of body weight); with Held key poses a "
                     "heel marked down to a keyframe that has it lifted rolls up about the ball "
-                    "before it. Off: every marked contact frame is held")
+                    "before it; a foot pushing off into the air rolls up onto its toes over its "
+                    "last 0.1 s. Off: every marked contact frame is held")
     adaptive_smoothing: BoolProperty(
         name="Auto Smoothing", default=True,
         description="Solve again with less smoothing a stretch whose motion stays well above "

@@ -64,20 +64,52 @@ N_APPLY = len(APPLY_POINTS)
 TIP_OF = {"tip.L": "toe.L", "tip.R": "toe.R"}
 # toe tip ahead of the ball of the foot, as a fraction of the metatarsal length
 TOE_TIP_FRACTION = 0.35
+# a ball rolls up about its toe tip to at most this fraction of their distance (the
+# interpolation's rows hold a rolling ball under it); the tip keeps to the floor up to
+# ROLL_CAP, so that the formula is smooth where those rows hold the ball
+ROLL_TOP = 0.95
+ROLL_CAP = 0.98
+# a ball's lift above its rest counts from zero smoothly (a quadratic over this many metres):
+# a held ball sits at its rest, where a kink would flip the Jacobian between iterations
+# (measured: table 1's walk, seed 1, did not converge)
+LIFT_SMOOTH_M = 0.005
+
+
+def ball_lift(d):
+    """Smooth lift (m) of a ball ``d`` m above its rest, and its derivative (numpy): 0 below
+    the rest, ``d^2 / (2 s)`` up to ``s = LIFT_SMOOTH_M``, ``d - s / 2`` above."""
+    d = np.asarray(d, float)
+    s = LIFT_SMOOTH_M
+    value = np.where(d <= 0, 0.0, np.where(d < s, d * d / (2 * s), d - s / 2))
+    slope = np.where(d <= 0, 0.0, np.where(d < s, d / s, 1.0))
+    return value, slope
+
+
 N_BASIS = 4
 N_CAM = 15
 N_ACT = N_DOFS - N_ROOT_DOFS
 _FOOT_BODY = {p: "metatarsal" + p[-2:] for p in names.FOOT_CONTACT_POINTS}
 
 
-def tip_position(P_toe, P_ankle, lengths, side, sole_toe):
-    """World position(s) of a toe tip on the ground (numpy): ``P_*`` (..., 3)."""
+def tip_position(P_toe, P_ankle, lengths, side, sole_toe, rest=None):
+    """World position(s) of a toe tip on the ground (numpy): ``P_*`` (..., 3).
+
+    ``sole_toe``: the ball's sole height; ``rest``: the height it rests at (default
+    ``sole_toe``).  The tip is on the floor under the rest, ``rest - sole_toe``: a ball at
+    its rest puts it ``reach`` ahead and ``sole_toe`` down; lifted above it (the foot
+    rolled onto its toes) nearer below the ball, the reach shrinking as if the tip stayed
+    ``sqrt(reach^2 + sole_toe^2)`` from the ball (the lift counted smoothly from the rest,
+    :func:`ball_lift`, and up to ``ROLL_CAP`` of that distance)."""
+    P_toe = np.asarray(P_toe, float)
+    rest = sole_toe if rest is None else rest
     h = np.asarray(P_toe - P_ankle, float)[..., :2]
     h = h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-9)
     reach = TOE_TIP_FRACTION * np.asarray(lengths)[names.BONE_INDEX["metatarsal" + side]]
+    radius = np.sqrt(reach ** 2 + sole_toe ** 2)
+    g = np.minimum(sole_toe + ball_lift(P_toe[..., 2] - rest)[0], ROLL_CAP * radius)
     out = np.array(P_toe, float, copy=True)
-    out[..., :2] += reach * h
-    out[..., 2] -= sole_toe
+    out[..., :2] += np.sqrt(radius ** 2 - g ** 2)[..., None] * h
+    out[..., 2] = rest - sole_toe
     return out
 
 
@@ -468,7 +500,7 @@ def _build_frame_functions(fixed_points):
     ffix = ca.reshape(z[o + N_APPLY * N_BASIS:], 3, nf) if nf else ca.SX(3, 0)
     L = ca.SX.sym("lengths", len(names.BONES))
     prm = ca.SX.sym("params", dynamics_link.n_params())
-    sole = ca.SX.sym("sole", 2)
+    sole = ca.SX.sym("sole", 3)
     mu = ca.SX.sym("mu")
     mg = ca.SX.sym("mg")
     cam = ca.SX.sym("cam", N_CAM)
@@ -491,7 +523,17 @@ def _build_frame_functions(fixed_points):
             heading = (pts["toe" + side] - pts["ankle" + side])[:2]
             heading = heading / ca.sqrt(ca.sumsqr(heading) + 1e-12)
             reach = TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal" + side]]
-            offset = offset + ca.vertcat(reach * heading, 0)
+            # the tip stays on the floor a fixed distance from the ball: with the ball
+            # lifted (a foot rolling onto its toes at a take-off, oracle.Oracle.toe_roll)
+            # it is nearer below the ball; with the ball on its sole, reach ahead and h down
+            # sole[2]: the height the balls rest at; lifted above it the ball has rolled
+            radius = ca.sqrt(reach ** 2 + h ** 2)
+            d = pts[joint][2] - sole[2]
+            lift = ca.if_else(d <= 0, 0, ca.if_else(d < LIFT_SMOOTH_M, d * d / (2 * LIFT_SMOOTH_M),
+                                                     d - LIFT_SMOOTH_M / 2))
+            g = ca.fmin(h + lift, ROLL_CAP * radius)
+            # down to the floor under the rest exactly; the reach shrinks with the smooth lift
+            offset = ca.vertcat(ca.sqrt(radius ** 2 - g ** 2) * heading, -(h + d))
         S.append(pts[joint] + ca.mtimes(R_foot, r_loc[:, k]))
         Fg.append(mg * ca.mtimes(D, beta[:, k]))
         r_val.append(ca.mtimes(R_foot.T, offset))
@@ -558,7 +600,7 @@ def physics_hessian_function(fixed_points=(), which="both"):
     z = ca.SX.sym("z", nz)
     L = ca.SX.sym("lengths", len(names.BONES))
     prm = ca.SX.sym("params", dynamics_link.n_params())
-    sole = ca.SX.sym("sole", 2)
+    sole = ca.SX.sym("sole", 3)
     mu = ca.SX.sym("mu")
     mg = ca.SX.sym("mg")
     cam = ca.SX.sym("cam", N_CAM)

@@ -40,7 +40,12 @@ __all__ = ["Oracle"]
 _P = names.POINT_INDEX
 N_D = N_DOFS
 # contact row kinds
-_POINT, _HEIGHT, _LINE, _DIST, _ABOVE = 0, 1, 2, 3, 4
+_POINT, _HEIGHT, _LINE, _DIST, _ABOVE, _ROLL, _BELOW = 0, 1, 2, 3, 4, 5, 6
+# a rolling ball rises at most this fraction of its distance to the toe tip (framemodel's
+# tip_position: the tip stays on the floor below that)
+ROLL_TOP = framemodel.ROLL_TOP
+# kinds whose rows also move a second point (cr_i2: its index)
+_TWO_POINTS = (_DIST, _ROLL)
 # a soft contact end: the objective pays this x (sole gap, m) x (the point's vertical force,
 # m g).  A penalty, not a constraint row: as a row (gap x force <= eps) IPOPT declared
 # generated walks infeasible (complementarity rows have no constraint qualification).
@@ -139,7 +144,7 @@ class Oracle:
         self.patterns = ff.patterns
         self.cam = np.stack([framemodel.camera_vector(seg.cam_R[t], seg.cam_t[t], seg.cam_f[t], seg.cam_c[t])
                              for t in range(n)], axis=1)
-        self.consts = (prob.lengths, prob.params, [prob.sole["ankle"], prob.sole["toe"]], s.mu, self.mg)
+        self.consts = (prob.lengths, prob.params, prob.frame_soles(), s.mu, self.mg)
         self.V = _Mapped(ff.values, n, self.consts, self.cam)
         self.J = _Mapped(ff.jacobians, n, self.consts, self.cam, threads=True)
         self.uv = np.nan_to_num(seg.uv)                     # (n, 3, 18, 2)
@@ -163,6 +168,7 @@ class Oracle:
         self._H = None
         self.root_curvature = root_curvature
         self.rolling = self._rolling_frames()
+        self.toe_roll = self._toe_roll_frames()
         self._contact_rows()
         self._quadratic()
         self._patterns()
@@ -198,20 +204,28 @@ class Oracle:
                 continue
             heel = "ankle" + point[3:]
             free_place = lay.ground_target[i] is not None
-            if (t, point) in self.rolling and point.startswith("ankle"):
+            if (t, point) in self.toe_roll:
+                # a take-off's ball rolling up about its toe tip: the tip keeps the ball's
+                # place (plus the reach) on the floor, the ball rises above its sole and does
+                # not push there (the tip does)
+                rows += [(_ROLL, t, _P[point], c, i, _P[heel], 0) for c in range(2)]
+                rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
+                rows.append((_BELOW, t, _P[point], 2, i, -1, 0))
+                compl.append((t, _P[point], i, False))
+            elif (t, point) in self.rolling and point.startswith("ankle"):
                 # a heel rolling up about its ball before a key pose that holds it lifted
                 # (problem.ROLL_LIFT_M): above the floor, not pushing there, and neither x
                 # nor y held: the heel point is the ankle, a rigid foot from the ball, so it
                 # moves forward as it rises (table 1's walk: 0.6-2 cm)
                 rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
-                compl.append((t, _P[point], i))
+                compl.append((t, _P[point], i, True))
             elif point.startswith("toe") and (t, heel) in self.rolling:
                 # the ball is the pivot: all three coordinates held (x and y, above the floor,
                 # when it lifts too); on the heel-ball line alone it would slide along it
                 if (t, point) in self.rolling:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
                     rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
-                    compl.append((t, _P[point], i))
+                    compl.append((t, _P[point], i, True))
                 else:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
             elif (t, point) in soft:
@@ -225,7 +239,7 @@ class Oracle:
                 else:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(2)]
                 rows.append((_ABOVE, t, _P[point], 2, i, -1, 0))
-                compl.append((t, _P[point], i))
+                compl.append((t, _P[point], i, True))
             elif point.startswith("toe") and (t, heel) in active and free_place and i not in pinned:
                 pinned.add(i)
                 rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
@@ -254,16 +268,35 @@ class Oracle:
         self.sole_of_row = np.array([rest[i] if i >= 0 and k == _ABOVE else self.prob.sole_height(names.POINTS[j])
                                      for k, j, i in zip(self.cr_kind, self.cr_j, self.cr_i)])
         self.above_rows = np.flatnonzero(self.cr_kind == _ABOVE)
+        # a rolling ball no higher than its toe tip's reach allows (the tip on the floor)
+        self.below_rows = np.flatnonzero(self.cr_kind == _BELOW)
+        reach = np.zeros(self.n_contact)
+        roll = np.isin(self.cr_kind, (_ROLL, _BELOW))
+        for r in np.flatnonzero(roll):
+            side = names.POINTS[self.cr_j[r]][-2:]
+            reach[r] = framemodel.TOE_TIP_FRACTION * self.prob.lengths[names.BONE_INDEX["metatarsal" + side]]
+        self.roll_reach = reach
+        self.roll_sole = self.prob.sole["toe"]
+        self.roll_floor = self.prob.toe_rest() - self.roll_sole
+        self.roll_radius = np.sqrt(reach ** 2 + self.roll_sole ** 2)
+        # where the tip stays: the place plus the reach along the foot's heading at the held
+        # key pose that fixes the place (NaN: no key pose does; the tip then keeps the
+        # reach along the heading of the moment, turning about the ball's place)
+        self.roll_heading = np.full((self.n_contact, 2), np.nan)
+        for r in np.flatnonzero(self.cr_kind == _ROLL):
+            self.roll_heading[r] = self._key_heading(self.seg.ground[self.cr_i[r]])
         # soft ends' (frame, point) and the x indices of the point's friction-cone
         # coefficients there (a ball's with its toe tip's): its vertical force is m g x their sum
-        self.compl_t = np.array([t for t, _, _ in compl], np.int64)
-        self.compl_j = np.array([j for _, j, _ in compl], np.int64)
-        self.compl_h = np.array([rest[i] for _, _, i in compl], float)
+        self.compl_t = np.array([t for t, _, _, _ in compl], np.int64)
+        self.compl_j = np.array([j for _, j, _, _ in compl], np.int64)
+        self.compl_h = np.array([rest[i] for _, _, i, _ in compl], float)
         cols = []
-        for t, j, _ in compl:
+        for t, j, _, with_tip in compl:
             point = names.POINTS[j]
             apply = [framemodel.APPLY_POINTS.index(point)]
-            apply += [framemodel.APPLY_POINTS.index(tip) for tip, toe in framemodel.TIP_OF.items() if toe == point]
+            if with_tip:
+                apply += [framemodel.APPLY_POINTS.index(tip) for tip, toe in framemodel.TIP_OF.items()
+                          if toe == point]
             cols.append(np.concatenate([lay.beta_idx[t, a] for a in apply]))
         self.compl_beta = cols
         # interior key poses: q_d(t) = key, linear in the controls (rows after the contacts)
@@ -307,6 +340,28 @@ class Oracle:
                 m = min(k, (ph.end - ph.start) // 2)
                 out.update((f - f0, ph.point) for f in range(ph.end - m, ph.end) if f0 <= f <= f1)
         return out
+
+    def _key_heading(self, ph):
+        """Unit heading (2,) of ``ph``'s foot at the last held key pose inside the phase, or
+        NaN when its place is unknown or no key pose is inside."""
+        from ..skeleton import forward_kinematics
+        prob = self.prob
+        if ph.target is None:
+            return np.full(2, np.nan)
+        inside = [k for k, f in enumerate(prob.key_frames) if ph.start <= int(f) <= ph.end]
+        if not inside:
+            return np.full(2, np.nan)
+        X = forward_kinematics(prob.key_q[inside[-1]][None], prob.lengths)[0]
+        v = (X[_P[ph.point]] - X[_P["ankle" + ph.point[3:]]])[:2]
+        n = np.linalg.norm(v)
+        return v / n if n > 1e-9 else np.full(2, np.nan)
+
+    def _toe_roll_frames(self):
+        """(t, point) of the segment's frames where a ball rolls about its toe tip
+        (``problem.toe_roll_frames``)."""
+        f0, f1 = int(self.seg.frames[0]), int(self.seg.frames[-1])
+        return {(f - f0, point) for point, frames in self.prob.toe_roll().items()
+                for f in frames if f0 <= f <= f1}
 
     def _soft_end_frames(self):
         """(t, point) of the first and last frames of ground phases, ``Settings.soft_ends_s()``
@@ -405,6 +460,40 @@ class Oracle:
             val[m] = (d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]) / nd
             w1[m, 0] = -d[:, 1] / nd
             w1[m, 1] = d[:, 0] / nd
+        m = k == _BELOW
+        val[m] = p[m, 2] - self.roll_floor - ROLL_TOP * self.roll_radius[m]
+        w1[m, 2] = 1.0
+        m = k == _ROLL
+        if m.any():
+            # ball b, heel a: b_c + (sqrt(r^2 - z^2) - reach) hd_c = place_c, hd = unit((b - a)_xy)
+            # tip_c = b_c + now hd_c (hd = unit((b - a)_xy), ball b, heel a) on its place:
+            # T_c + reach H_c, H the key pose's heading (or hd itself where there is none)
+            reach, radius = self.roll_reach[m], self.roll_radius[m]
+            # the ball's height above the floor its tip keeps to (framemodel.tip_position)
+            lift, slope = framemodel.ball_lift(p[m, 2] - self.roll_floor - self.roll_sole)
+            z = self.roll_sole + lift
+            slope = np.where(z < framemodel.ROLL_CAP * radius, slope, 0.0)
+            z = np.minimum(z, framemodel.ROLL_CAP * radius)
+            now = np.sqrt(radius ** 2 - z ** 2)
+            v = p[m, :2] - P[t[m], self.cr_i2[m], :2]
+            nv = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
+            hd = v / nv[:, None]
+            cm = c[m]
+            rows_ = np.arange(len(cm))
+            hc = hd[rows_, cm]
+            H = self.roll_heading[m]
+            turning = np.isnan(H[:, 0])
+            Hc = np.where(turning, hc, H[rows_, cm % 2] if len(cm) else 0.0)
+            lever = np.where(turning, now - reach, now)
+            val[m] = p[m, cm] + now * hc - reach * Hc - T[m, cm]
+            # d hd_c / d v = (e_c - hd_c hd) / |v|
+            dh = (np.eye(2)[cm] - hc[:, None] * hd) / nv[:, None]
+            wb = np.zeros((len(cm), 3))
+            wb[rows_, cm] = 1.0
+            wb[:, :2] += lever[:, None] * dh
+            wb[:, 2] = -hc * slope * z / np.maximum(now, 1e-9)
+            w1[m] = wb
+            w2[m, :2] = -lever[:, None] * dh
         m = k == _DIST
         if m.any():
             v = p[m] - P[t[m], self.cr_i2[m]]
@@ -618,7 +707,7 @@ class Oracle:
         pm = _window_mask(JPmask, lay, 54)[:, :, :lay.W_ctrl]        # (n, 54, Wc)
         pmask_point = pm.reshape(n, 18, 3, lay.W_ctrl).any(axis=2)   # (n, 18, Wc)
         cmask = pmask_point[self.cr_t, self.cr_j]
-        dist = self.cr_kind == _DIST
+        dist = np.isin(self.cr_kind, _TWO_POINTS)
         if dist.any():
             cmask[dist] |= pmask_point[self.cr_t[dist], self.cr_i2[dist]]
         ck, ca_ = np.nonzero(cmask)
@@ -668,7 +757,7 @@ class Oracle:
         ks, xs, codes = [], [], []
         for k in range(self.n_contact):
             kind, fixed, i, i2, c = self.cr_kind[k], self.cr_fixed[k], self.cr_i[k], self.cr_i2[k], self.cr_c[k]
-            if kind == _POINT:
+            if kind in (_POINT, _ROLL):
                 tg = (lay.fixed_target if fixed else lay.ground_target)[i]
                 if tg is not None and c < len(tg):
                     ks.append(k); xs.append(tg[c]); codes.append(0)
@@ -926,7 +1015,7 @@ class Oracle:
             k, a = self.jc_k, self.jc_a
             t = self.cr_t[k]
             xyz = np.arange(3)[None, :]
-            dist = np.flatnonzero(self.cr_kind[k] == _DIST)
+            dist = np.flatnonzero(np.isin(self.cr_kind[k], _TWO_POINTS))
             self._jc = (t, self.lay.w_dof[t, a], self.lay.w_b[0][t, a], 3 * self.cr_j[k][:, None] + xyz,
                         dist, 3 * self.cr_i2[k[dist]][:, None] + xyz)
         return self._jc
@@ -936,7 +1025,7 @@ class Oracle:
         out = np.empty(len(self.jt_k))
         for e, (k, code) in enumerate(zip(self.jt_k, self.jt_code)):
             kind = self.cr_kind[k]
-            if kind in (_POINT, _DIST):
+            if kind in (_POINT, _DIST, _ROLL):
                 out[e] = -1.0
                 continue
             # line row: c = (d x e)/|d| with d = Tb - Th (heel to ball), e = p - Th
@@ -1095,7 +1184,7 @@ class Oracle:
         _, w1, w2 = self._contact_rows_at(x, c)
         out = np.zeros((self.n, 18, 3))
         np.add.at(out, (self.cr_t, self.cr_j), lam[:, None] * w1)
-        dist = self.cr_kind == _DIST
+        dist = np.isin(self.cr_kind, _TWO_POINTS)
         if dist.any():
             np.add.at(out, (self.cr_t[dist], self.cr_i2[dist]), lam[dist, None] * w2[dist])
         return out.reshape(self.n, 54)

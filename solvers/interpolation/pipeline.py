@@ -380,10 +380,13 @@ def _contact_checks(prob, X, per_point_err):
     """The images put a ground-contact foot far above the floor: (frame, point, height) or None."""
     s = prob.settings
     worst = None
+    rolls = prob.toe_roll()
     for ph in prob.ground:
         h = prob.sole_height(ph.point)
         j = _P[ph.point]
         for f in range(ph.start, ph.end + 1):
+            if f in rolls.get(ph.point, ()):
+                continue                  # the ball rises there, rolling about its toe tip
             i = prob.index(f)
             if not (per_point_err[i, j] > 3.0 * s.noise_px + 5.0):
                 continue
@@ -419,7 +422,8 @@ def _contact_forces(prob, solutions, X):
         f = forces[:, k].copy()
         if point in tips:
             side = point[-2:]
-            tip_pos = framemodel.tip_position(X[:, j], X[:, _P["ankle" + side]], prob.lengths, side, h)
+            tip_pos = framemodel.tip_position(X[:, j], X[:, _P["ankle" + side]], prob.lengths, side,
+                                              prob.sole["toe"], prob.toe_rest())
             f_tip = forces[:, tips[point]]
             total = f + f_tip
             wsum = np.maximum(f[:, 2], 0) + np.maximum(f_tip[:, 2], 0)
@@ -448,17 +452,32 @@ def _contact_forces(prob, solutions, X):
 
 def _slide_and_penetration(prob, X):
     slides, pen = [], 0.0
+    rolls = prob.toe_roll()
     for ph in prob.ground:
         j = _P[ph.point]
+        frames = np.arange(ph.start, ph.end + 1)
+        roll = np.isin(frames, sorted(rolls.get(ph.point, ())))
         seg = X[prob.index(ph.start):prob.index(ph.end) + 1, j]
         # soft key poses: the place is solved, the key poses' is only where it started
         held = ph.target is not None and prob.settings.key_poses != "soft"
-        ref = ph.target if held else seg.mean(axis=0)
-        slides.extend(np.linalg.norm(seg[:, :2] - np.asarray(ref)[:2], axis=1).tolist())
+        ref = ph.target if held else seg[~roll].mean(axis=0)
+        slides.extend(np.linalg.norm(seg[~roll, :2] - np.asarray(ref)[:2], axis=1).tolist())
+        if roll.any():
+            slides.extend(_tip_slide(prob, X, ph.point, frames[roll]).tolist())
     for point in names.FOOT_CONTACT_POINTS:
         z = X[:, _P[point], 2] - prob.sole_height(point)
         pen = max(pen, float(np.max(-z)))
     return (float(np.mean(slides)) * 1000.0 if slides else 0.0), max(pen, 0.0) * 1000.0
+
+
+def _tip_slide(prob, X, point, frames):
+    """How far (m) the toe tip a ball rolls about (``problem.toe_roll_frames``) is from its
+    mean place on the floor over ``frames``: while the ball rolls, the tip is the contact."""
+    side = point[-2:]
+    i = np.array([prob.index(f) for f in frames])
+    tip = framemodel.tip_position(X[i, _P[point]], X[i, _P["ankle" + side]], prob.lengths, side,
+                                  prob.sole["toe"], prob.toe_rest())
+    return np.linalg.norm(tip[:, :2] - tip[:, :2].mean(axis=0), axis=1)
 
 
 def _flight_com_error(prob, q):

@@ -59,6 +59,8 @@ SOFT_ENDS_S = 0.03
 # ball (docs/design/interpolation.md, "A rolling heel before a lifted key pose").
 ROLL_LIFT_M = 0.01
 ROLL_S = 0.10
+# Settings.toe_roll_s's default: how long before a take-off a ball rolls up about its toe tip
+TOE_ROLL_S = 0.10
 # A foot point on a held key pose at one of its phase's ends counts for where it rests
 # when it is the foot's pivot there and less than this (m) above its stated sole
 # (_pivot_heights)
@@ -191,6 +193,21 @@ class Settings:
         heel before a lifted key pose"): table 1's walk 3.23 -> 2.97 cm, slide
         0.76 -> 0.81-0.87 mm; CMU, jump and run unchanged.  ``reconstruct
         --soft-ends 0`` sets it to 0 too.
+    toe_roll_s : float
+        How long (s, at most half the phase, at least one frame held) before its
+        last frame a ball of foot contact that ends in a take-off (no contact on
+        the far side: a runner's or a jumper's push-off) may roll up about its toe
+        tip (:func:`toe_roll_frames`): the tip keeps the ball's place on the floor
+        (``framemodel.tip_position``, ``TOE_TIP_FRACTION`` of the metatarsal ahead
+        and the sole height down when the ball rests), the ball rises above its
+        sole and pushes no more (the tip does).  Held on the floor to the last
+        frame instead, the ball pulls the body down, and the flight's start is a
+        one-frame push of several body weights.  Measured (docs/design/
+        interpolation.md, "Session 27: a take-off rolls onto the toes"): table 1
+        with true key poses, seed 0, CMU 2.31 -> 1.92 cm, jump 2.20 -> 2.02, run
+        5.47 -> 4.84, the flights' ``|a - g|`` 1.69 -> 0.49 (CMU) and 1.68 -> 0.55
+        m/s^2 (jump); the walk (no take-off) unchanged.  0 holds the ball to the
+        end, as before.  ``reconstruct --soft-ends 0`` sets it to 0 too.
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the
         linear interpolation of the key poses: settles the dofs the images
@@ -337,6 +354,7 @@ class Settings:
     foot_force_rate_share: float = FOOT_FORCE_RATE_SHARE
     contact_soft_ends_s: float = SOFT_ENDS_S
     contact_roll_off_s: float = ROLL_S
+    toe_roll_s: float = TOE_ROLL_S
     start: str = "auto"
     contact_breaks: bool = False
     key_poses: str = "auto"
@@ -443,6 +461,8 @@ class Settings:
                       and 0 <= float(self.contact_soft_ends_s) < float("inf"))),
                   ("contact_roll_off_s", isinstance(self.contact_roll_off_s, (int, float))
                    and 0 <= float(self.contact_roll_off_s) < float("inf")),
+                  ("toe_roll_s", isinstance(self.toe_roll_s, (int, float))
+                   and 0 <= float(self.toe_roll_s) < float("inf")),
                   ("fine_frames_per_control", self.fine_frames_per_control > 0),
                   ("coarse_frames_per_control", self.coarse_frames_per_control > 0),
                   ("max_iter", self.max_iter >= 1), ("tol", self.tol > 0),
@@ -658,6 +678,20 @@ class ActorProblem:
     def touching(self):
         """Per frame: whether any contact is active, bool (F,)."""
         return touching_frames(self.frames, self.ground, self.fixed)
+
+    def frame_soles(self):
+        """The frame Functions' ``sole`` (m): the heel's and the ball's stated sole heights,
+        and the height the balls rest at (``sole_height``, the mean of the two), above which
+        a ball has rolled about its toe tip (``framemodel.tip_position``)."""
+        return [self.sole["ankle"], self.sole["toe"], self.toe_rest()]
+
+    def toe_rest(self):
+        """Height (m) the balls rest at: the mean of their ``sole_height``."""
+        return 0.5 * (self.sole_height("toe.L") + self.sole_height("toe.R"))
+
+    def toe_roll(self):
+        """``toe_roll_frames`` of the clip: ball -> the frames it rolls about its toe tip."""
+        return toe_roll_frames(self.frames, self.ground, self.fixed, self.dt, self.settings.toe_roll_s)
 
     @property
     def n_frames(self):
@@ -1089,6 +1123,48 @@ def _rolled_heel_places(ground, P_key, key_frames, lengths, rest):
             xy = np.asarray(ball.target[:2], float) + d * flat
             ph = replace(ph, target=np.array([xy[0], xy[1], ph.target[2]]))
         out.append(ph)
+    return out
+
+
+def toe_roll_frames(frames, ground, fixed, dt, roll_s):
+    """Clip frames where a ball of foot rolls up about its toe tip before a take-off.
+
+    Parameters
+    ----------
+    frames : ndarray (F,)
+        The clip's frames.
+    ground, fixed : sequences of phases
+        Ground and fixed contact phases (``.point``, ``.start``, ``.end``).
+    dt : float
+        Frame interval (s).
+    roll_s : float
+        ``Settings.toe_roll_s``.
+
+    Returns
+    -------
+    dict
+        ``point -> set of frames``: the last ``roll_s`` (at most half, at least one
+        frame of the phase held) of each ball phase that ends before the clip's last
+        frame with no contact in the frame after it, and not at a frame where the same
+        foot's heel is in contact.
+    """
+    out = {}
+    if roll_s <= 0:
+        return out
+    touching = touching_frames(frames, ground, fixed)
+    first, last = int(frames[0]), int(frames[-1])
+    k = max(1, int(np.ceil(roll_s / dt - 1e-9)))
+    heel = {}
+    for ph in ground:
+        if ph.point.startswith("ankle"):
+            heel.setdefault(ph.point, set()).update(range(ph.start, ph.end + 1))
+    for ph in ground:
+        if not ph.point.startswith("toe") or ph.end >= last or touching[ph.end + 1 - first]:
+            continue
+        m = min(k, (ph.end - ph.start) // 2)
+        flat = heel.get("ankle" + ph.point[3:], set())
+        out.setdefault(ph.point, set()).update(
+            f for f in range(ph.end - m + 1, ph.end + 1) if f not in flat)
     return out
 
 

@@ -354,7 +354,7 @@ def first_pass_settings(settings):
     seed 0) and the factor 0.2 on the actors that fly, step 3 at the relaxed weight gave
     CMU 4.89 -> 4.94 cm, the jump 6.84 -> 6.79, the run and the walk the same.
     """
-    return replace(firm_settings(settings), continuity="position", contact_soft_ends_s=0.0,
+    return replace(firm_settings(settings), continuity="position", contact_soft_ends_s=0.0, toe_roll_s=0.0,
                    relaxed_accel_factor=1.0,
                    max_iter=min(settings.max_iter, FIRST_PASS_MAX_ITER),
                    objective_tol=FIRST_PASS_OBJECTIVE_TOL)

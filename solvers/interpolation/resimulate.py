@@ -52,7 +52,7 @@ class _ForwardDynamics:
         self.V = values.map(batch)
         self.M = mass_matrix_function().map(batch)
         self.prob = prob
-        self.consts = (prob.lengths, prob.params, [prob.sole["ankle"], prob.sole["toe"]],
+        self.consts = (prob.lengths, prob.params, prob.frame_soles(),
                        prob.settings.mu, prob.mass_kg * 9.81)
         self.mg = prob.mass_kg * 9.81
         self.ca = ca

@@ -321,6 +321,7 @@ class SegmentProgram:
         self.lbg = np.zeros(orc.ng)
         self.ubg = np.zeros(orc.ng)
         self.ubg[6 * seg.n + orc.above_rows] = np.inf            # soles above the floor: inequalities
+        self.lbg[6 * seg.n + orc.below_rows] = -np.inf           # a rolling ball under its reach
         if not physics:
             self.lbg[:6 * seg.n] = -np.inf
             self.ubg[:6 * seg.n] = np.inf
@@ -525,6 +526,7 @@ def _finish(prob, seg, lay, orc, x, stats, stopped, iterations, t_start, t_setup
     root_viol = float(np.max(np.abs(g[:6 * n]))) if physics else 0.0
     cr = g[6 * n:6 * n + orc.n_contact] / CONTACT_SCALE
     cr[orc.above_rows] = np.minimum(cr[orc.above_rows], 0.0)
+    cr[orc.below_rows] = np.maximum(cr[orc.below_rows], 0.0)
     contact_viol = float(np.max(np.abs(cr))) if len(cr) else 0.0
     kr = g[6 * n + orc.n_contact:]
     key_viol = float(np.max(np.abs(kr))) if len(kr) else 0.0

@@ -93,7 +93,7 @@ def test_frame_model_equals_dynamics_with_contact_jacobians():
     L = default_bone_lengths(1.7)
     prm = dynamics_link.body_parameters(L, 65.0)
     mg = 65.0 * G
-    sole, mu = [0.07, 0.02], 0.8
+    sole, mu = [0.07, 0.02, 0.02], 0.8
     rng = np.random.default_rng(3)
     D = framemodel.friction_basis(mu)
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
@@ -225,7 +225,7 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
     from solvers.interpolation.oracle import Oracle
     _, capture, truth, kr = make_scene(keyframes=5)
     only_prior = dict(image_weight=0.0, torque_weight=0.0, accel_weight=0.0, force_weight=0.0,
-                      contact_soft_ends_s=0.0)
+                      contact_soft_ends_s=0.0, toe_roll_s=0.0)
     oop = pr.out_of_plane_dofs()
     assert {DOF_NAMES[i] for i in oop} >= {"femur.L.abduct", "humerus.R.twist", "back.bend",
                                            "metatarsal.L.toe_out"}
@@ -391,16 +391,23 @@ def test_keyframe_in_flight_splits_or_joins_its_segments():
 
 
 def test_flight_arc_out_of_reach_falls_back_to_pieces():
-    """The procedural take-off cannot launch an arc through the true key pose in flight: the
-    joined segment fails, its pieces are solved apart, the result says so and converges."""
+    """With its balls held on the floor to the last frame (``toe_roll_s`` 0) the procedural
+    take-off cannot launch an arc through the true key pose in flight: the joined segment
+    fails, its pieces are solved apart, the result says so and converges.  Rolling onto
+    its toes (the default) it can, and the flight is one segment."""
     doc, capture, truth, kr = make_scene(keyframes=[1, 13, 21, 37])
-    result, log = solve(capture, kr, max_iter=60, join_flights=True)
+    result, log = solve(capture, kr, max_iter=60, join_flights=True, toe_roll_s=0.0)
     a = result.actors[0]
     d = a.diagnostics
     assert a.converged, d["message"]
     assert [s["frames"] for s in d["segments"]] == [[1, 13], [13, 21], [21, 37]]
     assert any("solved apart" in w for w in d["warnings"])
     assert np.allclose(a.dof_values[20], truth.q[20], atol=1e-9)
+    rolled, _ = solve(capture, kr, max_iter=60, join_flights=True)
+    d = rolled.actors[0].diagnostics
+    assert rolled.actors[0].converged, d["message"]
+    assert [s["frames"] for s in d["segments"]] == [[1, 13], [13, 37]]
+    assert not any("solved apart" in w for w in d["warnings"])
 
 
 # -- hard cases: a clear status and message, never success --------------------------------

@@ -210,23 +210,22 @@ def test_stall_option_is_validated():
 @pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
                          / "deepmimic" / "humanoid3d_walk.txt").is_file(), reason="evaluation data absent")
 def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
-    """The DeepMimic walk of table 1, noise seed 3: from the linear start IPOPT cycles;
-    stopped once it stops coming nearer the constraints (45 iterations), the segment is
-    solved again from the images' start and kept.  (Seed 1 cycled until the rolling heel
-    and the rest heights from a foot's pivots, session 19; 150 iterations, not converged,
-    before the stall rule.)"""
+    """The DeepMimic walk of table 1, noise seed 1: from the linear start IPOPT cycles near
+    feasibility to its iteration cap; the segment is solved again from the images' start
+    and kept.  (Seed 3 with the total's force rate alone cycled far from feasibility and
+    was stopped by the stall rule at 45 iterations, until session 27's toe tip; seed 1
+    cycled until the rolling heel and the rest heights from a foot's pivots, session 19.
+    The stall rule itself: ``test_stall_watch_stops_only_a_solve_far_from_feasible_...``.)"""
     from solvers.interpolation.pipeline import interpolate
     from solvers.interpolation.problem import Settings
     from solvers.interpolation.transcription import STALL_ITERATIONS
     from solvers.log import Log
     bench = _benchmark()
-    capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=3)
-    # the scene cycles with the total's force rate alone; each foot's own rate (session
-    # 25's default) lets it converge from the linear start, so that is switched off here
-    res = interpolate(capture, kr, Log(), Settings(foot_force_rate_share=0.0))
+    capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=1)
+    res = interpolate(capture, kr, Log(), Settings())
     d = res.actors[0].diagnostics
     start = d["segments"][0]["start"]
     assert d["status"] == "converged"
     assert start["kept"] == "propagated"
-    assert STALL_ITERATIONS < start["linear"]["iterations"] < 100
+    assert start["linear"]["iterations"] > STALL_ITERATIONS
     assert joint_error_cm(res.actors[0].dof_values, truth, res.actors[0].frames) < 3.5

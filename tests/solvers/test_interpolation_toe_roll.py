@@ -1,0 +1,201 @@
+"""A take-off rolls onto the toes (``Settings.toe_roll_s``): over its last frames a ball of
+foot contact that ends in a flight may rise about its toe tip, which keeps the ball's place
+on the floor and takes the push."""
+
+import numpy as np
+import pytest
+
+from solvers import dynamics, names
+from solvers.log import Log
+from solvers.skeleton import forward_kinematics, segment_orientations
+from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
+
+pytestmark = pytest.mark.usefixtures("private_function_cache")
+
+P = names.POINT_INDEX
+G = 9.81
+
+
+def problem(motion="jump", keyframes=4, **settings):
+    from solvers.interpolation import problem as pr
+    _, capture, truth, kr = make_scene(motion, keyframes=keyframes)
+    return capture, truth, kr, pr.build_problem(capture, kr, "athlete", pr.Settings(**settings))
+
+
+def oracle(prob, j):
+    from solvers.interpolation.layout import Layout
+    from solvers.interpolation.oracle import Oracle
+    seg = prob.segment(j)
+    lay = Layout(seg, prob.dt, prob.settings)
+    return seg, lay, Oracle(prob, seg, lay)
+
+
+def test_only_a_ball_before_a_flight_rolls():
+    """The jump's balls roll over the last 0.1 s of their phases (at most half of each, and
+    never where the heel is down); the walk never leaves the ground, so nothing rolls."""
+    capture, truth, kr, prob = problem(toe_roll_s=0.1)
+    on = prob.touching()
+    rolls = prob.toe_roll()
+    assert set(rolls) == {"toe.L", "toe.R"}
+    k = int(np.ceil(0.1 / prob.dt - 1e-9))
+    for point, frames in rolls.items():
+        heel = {f for ph in prob.ground if ph.point == "ankle" + point[3:] for f in range(ph.start, ph.end + 1)}
+        for f in frames:
+            ph = next(p for p in prob.ground if p.point == point and p.start <= f <= p.end)
+            assert ph.end - k < f <= ph.end and f > ph.start + (ph.end - ph.start) // 2 - 1
+            assert not on[prob.index(ph.end) + 1]
+            assert f not in heel
+    assert problem(toe_roll_s=0.0)[3].toe_roll() == {}
+    assert problem("walk", keyframes=3, toe_roll_s=0.1)[3].toe_roll() == {}
+
+
+def test_the_tip_stays_on_the_floor_as_the_ball_rises():
+    """``tip_position``: a ball at its rest puts the tip ``reach`` ahead and the sole height
+    down, as before; lifted, the tip keeps to the floor under the rest, nearer below the
+    ball, as far from it as a rigid foot's once the lift is past ``LIFT_SMOOTH_M``."""
+    from solvers.interpolation import framemodel
+    from solvers.skeleton import default_bone_lengths
+    L = default_bone_lengths(1.75)
+    h, rest = 0.03, 0.034                       # held key poses rest this ball 4 mm up
+    floor = rest - h
+    reach = framemodel.TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal.R"]]
+    radius = np.hypot(reach, h)
+    ankle = np.array([0.0, 0.0, 0.08])
+    half = framemodel.LIFT_SMOOTH_M / 2
+    for z in (rest, rest + 0.002, rest + 0.015, floor + 0.9 * radius):
+        ball = np.array([0.15, 0.0, z])
+        tip = framemodel.tip_position(ball, ankle, L, ".R", h, rest)
+        assert tip[2] == pytest.approx(floor, abs=1e-15)
+        if z == rest:
+            assert tip[0] - ball[0] == pytest.approx(reach, rel=1e-12)
+        else:
+            assert tip[0] - ball[0] < reach
+        if z - rest > framemodel.LIFT_SMOOTH_M:
+            # a rigid foot rolled up by the lift less half the smoothing
+            assert np.hypot(tip[0] - ball[0], z - half - floor) == pytest.approx(radius, rel=1e-12)
+    # smooth from the rest: a millimetre up moves the tip by hundredths of a millimetre
+    up = framemodel.tip_position(np.array([0.15, 0.0, rest + 1e-3]), ankle, L, ".R", h, rest)
+    assert abs(up[0] - 0.15 - reach) < 1e-4
+    # past its reach the tip stops nearing the ball (the rows keep a rolling ball below)
+    high = framemodel.tip_position(np.array([0.15, 0.0, 2 * radius]), ankle, L, ".R", h, rest)
+    top = framemodel.tip_position(np.array([0.15, 0.0, 1.5 * radius]), ankle, L, ".R", h, rest)
+    assert high[0] == pytest.approx(top[0], abs=1e-12) and high[0] - 0.15 > 0
+
+
+def test_frame_model_applies_a_lifted_balls_push_at_its_tip():
+    """The casadi frame model against the numpy twin with the balls lifted about their tips
+    (1e-8): the tip's lever arm in the torques is ``tip_position``'s."""
+    from solvers.interpolation import dynamics_link, framemodel
+    from solvers.skeleton import default_bone_lengths
+    values = framemodel.frame_functions(()).values
+    L = default_bone_lengths(1.7)
+    prm = dynamics_link.body_parameters(L, 65.0)
+    mg = 65.0 * G
+    sole, mu = [0.07, 0.02, 0.02], 0.8
+    D = framemodel.friction_basis(mu)
+    cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(20):
+        q = rng.normal(size=37) * 0.15
+        X = forward_kinematics(q, L)
+        # lift the root so that the lower ball is 1-3 cm above its sole
+        q[2] += sole[1] + rng.uniform(0.01, 0.03) - min(X[P["toe.L"], 2], X[P["toe.R"], 2])
+        X = forward_kinematics(q, L)
+        lifted = [s for s in (".L", ".R") if sole[1] < X[P["toe" + s], 2] < 0.9 * np.hypot(
+            framemodel.TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal" + s]], sole[1])]
+        if not lifted:
+            continue
+        qd, qdd = rng.normal(size=37), rng.normal(size=37) * 3
+        beta = rng.uniform(size=(framemodel.N_APPLY, 4)) * 0.1
+        z = np.concatenate([q, qd, qdd, beta.ravel()])
+        _, u, root, _ = [np.asarray(v).ravel() for v in values(z, L, prm, sole, mu, mg, cam)]
+        R = segment_orientations(q, L)
+        ext = np.zeros(37)
+        for k, p in enumerate(framemodel.APPLY_POINTS):
+            joint = framemodel.TIP_OF.get(p, p)
+            side = joint[-2:]
+            h = sole[0] if joint.startswith("ankle") else sole[1]
+            c = X[P[joint]] - [0.0, 0.0, h]
+            if p in framemodel.TIP_OF:
+                c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h)
+                if side in lifted:                     # on the floor, the ball above its sole
+                    assert abs(c[2]) < 1e-12
+            offset = R["metatarsal" + side].T @ (c - X[P[joint]])
+            ext = ext + dynamics.contact_jacobian(q, L, joint, offset=offset).T @ (mg * D @ beta[k])
+        tau = dynamics.inverse_dynamics(q, qd, qdd, L, prm) - ext
+        assert np.allclose(u, tau[6:], atol=1e-8)
+        assert np.allclose(root * mg, tau[:6], atol=1e-8)
+        checked += 1
+    assert checked >= 5
+
+
+def test_roll_rows_match_finite_differences():
+    from solvers.interpolation.layout import initial_guess
+    from solvers.interpolation.oracle import _BELOW, _ROLL
+    from solvers.interpolation.transcription import initial_forces
+    capture, truth, kr, prob = problem(toe_roll_s=0.1)
+    found = 0
+    for j in range(prob.n_segments):
+        seg, lay, orc = oracle(prob, j)
+        rows = 6 * seg.n + np.flatnonzero(np.isin(orc.cr_kind, (_ROLL, _BELOW)))
+        if not len(rows):
+            continue
+        x = initial_guess(prob, seg, lay)
+        initial_forces(orc, x)
+        x = x + np.random.default_rng(0).normal(size=x.size) * 1e-3
+        _, jd = orc.jac_g(x)
+        J = orc.J_sp.copy()
+        J.data = jd
+        J = J.toarray()
+        cols = np.flatnonzero(np.abs(J[rows]).sum(axis=0) > 0)
+        assert len(cols) > 10
+        eps = 1e-6
+        for i in cols:
+            e = np.zeros_like(x)
+            e[i] = eps
+            dg = (orc.g(x + e) - orc.g(x - e)) / (2 * eps)
+            assert np.allclose(dg[rows], J[rows, i], atol=1e-6), i
+        found += len(rows)
+    assert found
+
+
+def test_a_take_off_rolls_onto_the_toe_tip():
+    """The procedural jump: its balls rise above their soles before the take-off, the tips
+    keep still on the floor, the push acts there, and the motion comes nearer the truth
+    than with the balls held to the last frame (measured 3.04 -> 2.83 cm)."""
+    from solvers.interpolation import framemodel
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.pipeline import interpolate
+    _, capture, truth, kr = make_scene("jump", keyframes=4)
+    errors = {}
+    for roll in (0.0, 0.1):
+        settings = pr.Settings(toe_roll_s=roll)
+        a = interpolate(capture, kr, Log(), settings).actors[0]
+        assert a.converged, a.diagnostics["message"]
+        lengths = np.array([a.bone_lengths_m[b] for b in names.BONES])
+        X = forward_kinematics(np.asarray(a.dof_values), lengths)
+        errors[roll] = float(np.linalg.norm(X - truth.points, axis=-1).mean())
+        if not roll:
+            continue
+        prob = pr.build_problem(capture, kr, "athlete", settings)
+        sole, rest = prob.sole["toe"], prob.toe_rest()
+        assert a.diagnostics["contact_slide_mm_mean"] < 1.0
+        for point, frames in prob.toe_roll().items():
+            side = point[-2:]
+            last = max(frames)
+            i = last - a.frames[0]
+            assert X[i, P[point], 2] > rest + 0.005             # risen
+            idx = [f - a.frames[0] for f in [min(frames) - 1] + sorted(frames)]
+            tips = framemodel.tip_position(X[idx, P[point]], X[idx, P["ankle" + side]], lengths, side, sole,
+                                           rest)
+            # still while the ball rolls; within a centimetre of the frame before, where the
+            # ball may slide along its line from the lifting heel
+            assert np.ptp(tips[1:, 0]) < 1e-3 and np.ptp(tips[1:, 1]) < 1e-3
+            assert np.linalg.norm(tips[1:, :2] - tips[0, :2], axis=1).max() < 0.01
+            assert np.all(np.abs(tips[1:, 2] - (rest - sole)) < 1e-12)
+            cf = next(c for c in a.contact_forces if c.point == point)
+            k = list(cf.frames).index(last)
+            # the push acts at the tip on the floor
+            assert np.asarray(cf.position[k])[2] == pytest.approx(rest - sole, abs=1e-3)
+    assert errors[0.1] < errors[0.0]
