@@ -206,6 +206,15 @@ def velocity_pass(prob, solutions, physics, log, workers=None, dofs=None):
         weight = solutions[i].stats.get("accel_weight")      # a relaxed pass's lighter one, if any
         jobs.append((i, (physics, None, solutions[i].x, ends, dict(WARM_IPOPT), weight)))
     final = _run(prob, jobs, max(1, min(int(workers), n)), log, " (continuity)")
+    # a warm start that fails is tried once more from the same motion with IPOPT's own start
+    # (measured: the procedural jump of test_refit.py, its take-off segment, under bpy 4.2's
+    # numpy and scipy)
+    again = [(i, job[:4] + (None,) + job[5:]) for i, job in jobs
+             if final[i].status not in ("converged", "cancelled")]
+    if again:
+        retried = _run(prob, again, max(1, min(int(workers), len(again))), log, " (continuity, again)")
+        for i, _ in again:
+            final[i] = retried[i]
     out = []
     for a, b in zip(solutions, final):
         if b.status not in ("converged", "cancelled"):
