@@ -85,6 +85,28 @@ def test_spline_reproduces_cubics_with_exact_derivatives():
         assert B0[0, 0] == pytest.approx(1.0) and B0[-1, -1] == pytest.approx(1.0)
 
 
+def ground_generalized_forces(q, L, sole, forces):
+    """The numpy twin of the frame model's ground forces: ``J^T f`` (37,) of ``forces`` (6, 3)
+    (N) at ``framemodel.APPLY_POINTS`` as body-fixed points of the feet (the sole points
+    below their joints, the toe tips at ``tip_position``), and those points (6, 3).
+    ``sole``: the frame Functions' three numbers."""
+    from solvers.interpolation import framemodel
+    X = forward_kinematics(q, L)
+    R = segment_orientations(q, L)
+    ext, where = np.zeros(37), []
+    for k, p in enumerate(framemodel.APPLY_POINTS):
+        joint = framemodel.TIP_OF.get(p, p)
+        side = joint[-2:]
+        h = sole[0] if joint.startswith("ankle") else sole[1]
+        c = X[P[joint]] - [0.0, 0.0, h]
+        if p in framemodel.TIP_OF:
+            c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h, sole[2])
+        offset = R["metatarsal" + side].T @ (c - X[P[joint]])
+        ext = ext + dynamics.contact_jacobian(q, L, joint, offset=offset).T @ forces[k]
+        where.append(c)
+    return ext, np.array(where)
+
+
 def test_frame_model_equals_dynamics_with_contact_jacobians():
     """The casadi frame model against the numpy twin of solvers.dynamics (1e-8)."""
     from solvers.interpolation import dynamics_link, framemodel
@@ -104,17 +126,8 @@ def test_frame_model_equals_dynamics_with_contact_jacobians():
         z = np.concatenate([q, qd, qdd, beta.ravel(), ff])
         _, u, root, Pv = [np.asarray(v).ravel() for v in values(z, L, prm, sole, mu, mg, cam)]
         X = forward_kinematics(q, L)
-        R = segment_orientations(q, L)
         ext = dynamics.contact_jacobian(q, L, "wrist.R").T @ (mg * ff)
-        for k, p in enumerate(framemodel.APPLY_POINTS):
-            joint = framemodel.TIP_OF.get(p, p)
-            side = joint[-2:]
-            h = sole[0] if joint.startswith("ankle") else sole[1]
-            c = X[P[joint]] - [0.0, 0.0, h]
-            if p in framemodel.TIP_OF:
-                c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h)
-            offset = R["metatarsal" + side].T @ (c - X[P[joint]])
-            ext = ext + dynamics.contact_jacobian(q, L, joint, offset=offset).T @ (mg * D @ beta[k])
+        ext = ext + ground_generalized_forces(q, L, sole, mg * np.einsum("ij,kj->ki", D, beta))[0]
         tau = dynamics.inverse_dynamics(q, qd, qdd, L, prm) - ext
         assert np.allclose(u, tau[6:], atol=1e-8)
         assert np.allclose(root * mg, tau[:6], atol=1e-8)

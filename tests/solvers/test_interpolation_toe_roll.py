@@ -7,8 +7,8 @@ import pytest
 
 from solvers import dynamics, names
 from solvers.log import Log
-from solvers.skeleton import forward_kinematics, segment_orientations
-from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
+from solvers.skeleton import forward_kinematics
+from test_interpolation import ground_generalized_forces, make_scene  # noqa: E402  (on sys.path)
 
 pytestmark = pytest.mark.usefixtures("private_function_cache")
 
@@ -110,19 +110,10 @@ def test_frame_model_applies_a_lifted_balls_push_at_its_tip():
         beta = rng.uniform(size=(framemodel.N_APPLY, 4)) * 0.1
         z = np.concatenate([q, qd, qdd, beta.ravel()])
         _, u, root, _ = [np.asarray(v).ravel() for v in values(z, L, prm, sole, mu, mg, cam)]
-        R = segment_orientations(q, L)
-        ext = np.zeros(37)
-        for k, p in enumerate(framemodel.APPLY_POINTS):
-            joint = framemodel.TIP_OF.get(p, p)
-            side = joint[-2:]
-            h = sole[0] if joint.startswith("ankle") else sole[1]
-            c = X[P[joint]] - [0.0, 0.0, h]
-            if p in framemodel.TIP_OF:
-                c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h)
-                if side in lifted:                     # on the floor, the ball above its sole
-                    assert abs(c[2]) < 1e-12
-            offset = R["metatarsal" + side].T @ (c - X[P[joint]])
-            ext = ext + dynamics.contact_jacobian(q, L, joint, offset=offset).T @ (mg * D @ beta[k])
+        ext, where = ground_generalized_forces(q, L, sole, mg * np.einsum("ij,kj->ki", D, beta))
+        for tip in framemodel.TIP_OF:
+            if tip[-2:] in lifted:                     # on the floor, the ball above its sole
+                assert abs(where[framemodel.APPLY_POINTS.index(tip), 2]) < 1e-12
         tau = dynamics.inverse_dynamics(q, qd, qdd, L, prm) - ext
         assert np.allclose(u, tau[6:], atol=1e-8)
         assert np.allclose(root * mg, tau[:6], atol=1e-8)
