@@ -129,6 +129,9 @@ class Oracle:
         (segment frame, point) of the frames where a ground contact rolls off before
         a held key pose that holds it lifted (``GroundPhase.rolls_off``); the
         transcription bounds a rolling heel's force to 0 there.
+    toe_roll : set of (int, str)
+        (segment frame, ball) of the frames where a ball rolls up about its toe tip
+        before a take-off (``problem.toe_roll_frames``, ``Settings.toe_roll_s``).
     """
 
     def __init__(self, prob, seg, layout, physics=True, root_curvature="none"):
@@ -483,7 +486,7 @@ class Oracle:
             hc = hd[rows_, cm]
             H = self.roll_heading[m]
             turning = np.isnan(H[:, 0])
-            Hc = np.where(turning, hc, H[rows_, cm % 2] if len(cm) else 0.0)
+            Hc = np.where(turning, hc, H[rows_, cm])
             lever = np.where(turning, now - reach, now)
             val[m] = p[m, cm] + now * hc - reach * Hc - T[m, cm]
             # d hd_c / d v = (e_c - hd_c hd) / |v|

@@ -347,7 +347,9 @@ def first_pass_settings(settings):
     No velocity pass: its ends are about to move.  No soft contact ends either: measured
     with the keyframe stage's key poses (table 1, noise seeds 0-2), soft ends in this pass
     sent the DeepMimic walk of seed 1 to a wrong basin (10.4 cm, ``contact_off_floor``);
-    in step 3 only, every motion and seed came out as good or better.  The limbs' swing
+    in step 3 only, every motion and seed came out as good or better.  Nor does a take-off's
+    ball roll onto its toes (``Settings.toe_roll_s``): in this pass it sent table 1's jump of
+    seed 0 to 9.63 cm (6.46 without), its flight keyframe refitted 20 cm off.  The limbs' swing
     is pulled firmly (``problem.firm_settings``): step 3, warm from here, relaxes it
     (``relax.py``).  The acceleration weight stays firm in both steps, whatever
     ``relaxed_accel_factor`` says: measured with the keyframe stage's key poses (table 1,
