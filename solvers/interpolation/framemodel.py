@@ -65,8 +65,8 @@ TIP_OF = {"tip.L": "toe.L", "tip.R": "toe.R"}
 # toe tip ahead of the ball of the foot, as a fraction of the metatarsal length
 TOE_TIP_FRACTION = 0.35
 # a ball rolls up about its toe tip to at most this fraction of their distance (the
-# interpolation's rows hold a rolling ball under it); the tip keeps to the floor up to
-# ROLL_CAP, so that the formula is smooth where those rows hold the ball
+# interpolation's rows hold a rolling ball under it); the tip's reach stops shrinking at
+# ROLL_CAP, above that, so that the formula is smooth where those rows hold the ball
 ROLL_TOP = 0.95
 ROLL_CAP = 0.98
 # a ball's lift above its rest counts from zero smoothly (a quadratic over this many metres):

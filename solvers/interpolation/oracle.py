@@ -41,9 +41,6 @@ _P = names.POINT_INDEX
 N_D = N_DOFS
 # contact row kinds
 _POINT, _HEIGHT, _LINE, _DIST, _ABOVE, _ROLL, _BELOW = 0, 1, 2, 3, 4, 5, 6
-# a rolling ball rises at most this fraction of its distance to the toe tip (framemodel's
-# tip_position: the tip stays on the floor below that)
-ROLL_TOP = framemodel.ROLL_TOP
 # kinds whose rows also move a second point (cr_i2: its index)
 _TWO_POINTS = (_DIST, _ROLL)
 # a soft contact end: the objective pays this x (sole gap, m) x (the point's vertical force,
@@ -286,8 +283,10 @@ class Oracle:
         # key pose that fixes the place (NaN: no key pose does; the tip then keeps the
         # reach along the heading of the moment, turning about the ball's place)
         self.roll_heading = np.full((self.n_contact, 2), np.nan)
-        for r in np.flatnonzero(self.cr_kind == _ROLL):
-            self.roll_heading[r] = self._key_heading(self.seg.ground[self.cr_i[r]])
+        rolling_rows = np.flatnonzero(self.cr_kind == _ROLL)
+        headings = {i: self._key_heading(self.seg.ground[i]) for i in set(self.cr_i[rolling_rows].tolist())}
+        for r in rolling_rows:
+            self.roll_heading[r] = headings[self.cr_i[r]]
         # soft ends' (frame, point) and the x indices of the point's friction-cone
         # coefficients there (a ball's with its toe tip's): its vertical force is m g x their sum
         self.compl_t = np.array([t for t, _, _, _ in compl], np.int64)
@@ -464,7 +463,7 @@ class Oracle:
             w1[m, 0] = -d[:, 1] / nd
             w1[m, 1] = d[:, 0] / nd
         m = k == _BELOW
-        val[m] = p[m, 2] - self.roll_floor - ROLL_TOP * self.roll_radius[m]
+        val[m] = p[m, 2] - self.roll_floor - framemodel.ROLL_TOP * self.roll_radius[m]
         w1[m, 2] = 1.0
         m = k == _ROLL
         if m.any():
