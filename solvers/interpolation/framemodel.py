@@ -523,10 +523,9 @@ def _build_frame_functions(fixed_points):
             heading = (pts["toe" + side] - pts["ankle" + side])[:2]
             heading = heading / ca.sqrt(ca.sumsqr(heading) + 1e-12)
             reach = TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal" + side]]
-            # the tip stays on the floor a fixed distance from the ball: with the ball
-            # lifted (a foot rolling onto its toes at a take-off, oracle.Oracle.toe_roll)
-            # it is nearer below the ball; with the ball on its sole, reach ahead and h down
-            # sole[2]: the height the balls rest at; lifted above it the ball has rolled
+            # the tip (tip_position's twin): reach ahead and h down from a ball at its rest
+            # (sole[2]); lifted above it (rolled onto its toes at a take-off,
+            # oracle.Oracle.toe_roll) nearer below the ball, on the same floor
             radius = ca.sqrt(reach ** 2 + h ** 2)
             d = pts[joint][2] - sole[2]
             lift = ca.if_else(d <= 0, 0, ca.if_else(d < LIFT_SMOOTH_M, d * d / (2 * LIFT_SMOOTH_M),

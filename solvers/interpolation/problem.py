@@ -204,9 +204,9 @@ class Settings:
         frame instead, the ball pulls the body down, and the flight's start is a
         one-frame push of several body weights.  Measured (docs/design/
         interpolation.md, "Session 27: a take-off rolls onto the toes"): table 1
-        with true key poses, seed 0, CMU 2.31 -> 1.92 cm, jump 2.20 -> 2.02, run
-        5.47 -> 4.84, the flights' ``|a - g|`` 1.69 -> 0.49 (CMU) and 1.68 -> 0.55
-        m/s^2 (jump); the walk (no take-off) unchanged.  0 holds the ball to the
+        with true key poses, seeds 0-2, CMU 2.43 -> 2.11 cm, jump 2.25 -> 2.14, run
+        5.29 -> 5.05, the flights' ``|a - g|`` 1.69-1.71 -> 0.88-0.91 (CMU) and 1.68
+        -> 0.92-0.94 m/s^2 (jump); the walk (no take-off) unchanged.  0 holds the ball to the
         end, as before.  ``reconstruct --soft-ends 0`` sets it to 0 too.
     prior_weight : float
         Weak weight on the squared distance (rad, m) of every dof from the

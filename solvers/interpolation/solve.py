@@ -209,7 +209,7 @@ def velocity_pass(prob, solutions, physics, log, workers=None, dofs=None):
     # a warm start that fails is tried once more from the same motion with IPOPT's own start
     # (measured: the procedural jump of test_refit.py, its take-off segment, under bpy 4.2's
     # numpy and scipy)
-    again = [(i, job[:4] + (None,) + job[5:]) for i, job in jobs
+    again = [(i, (physics, None, x, ends, None, weight)) for i, (_, _, x, ends, _, weight) in jobs
              if final[i].status not in ("converged", "cancelled")]
     if again:
         retried = _run(prob, again, max(1, min(int(workers), len(again))), log, " (continuity, again)")
