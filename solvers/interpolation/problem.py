@@ -47,6 +47,8 @@ KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 # the dofs that move a limb or the spine out of its swing plane, by their last name part
 # (Settings.out_of_plane_prior_weight)
 OUT_OF_PLANE_DOFS = ("abduct", "twist", "bend", "toe_out")
+# the shoulder girdle's dofs, by their last name part (Settings.clavicle_prior_weight)
+CLAVICLE_DOFS = ("elevate", "protract")
 # the limbs whose flexion is their swing (Settings.swing_prior_weight)
 SWING_BONES = ("humerus", "radius", "femur", "tibia")
 # Settings.contact_soft_ends_s's default
@@ -226,6 +228,19 @@ class Settings:
         2.94 / 5.74 / 3.73 cm, with the keyframe stage's 5.62 / 7.79 / 16.57 /
         7.22 -> 5.04 / 7.64 / 16.14 / 6.63; the OpenSim walk's vertical GRF
         7.4 -> 6.9 % body weight.
+    clavicle_prior_weight : float
+        The same pull, in place of ``prior_weight``, on the clavicles'
+        elevation and protraction (``CLAVICLE_DOFS``).  No tracked point sits on
+        the shoulder, so at the weak pull a clavicle took the place of a
+        humerus the swing pull held back: table 1's runner (DeepMimic, two key
+        poses 23 frames apart) shrugged 0.78 rad where the recording's arm
+        swings back 1 rad from the shoulder (docs/design/interpolation.md,
+        "Session 28: the clavicles' own pull").  Heavier than the rest,
+        lighter than the out-of-plane pull, which left the jumper's raised arm
+        no way to reach its tracked wrist.  Measured
+        (``benchmarks/interpolation.py --quick --no-speed --seeds 0 1 2``, mean
+        of the seeds, true key poses): at 30 against 10, CMU / jump / run /
+        walk 2.11 / 2.14 / 5.05 / 2.93 -> 2.07 / 2.20 / 4.22 / 2.95 cm.
     swing_prior_weight : float or None
         The same pull on the limbs' flexion (``SWING_BONES``: shoulders,
         elbows, hips, knees), applied in a second pass: a segment solved from a
@@ -348,6 +363,7 @@ class Settings:
     force_weight: float = 1e-3
     prior_weight: float = 10.0
     out_of_plane_prior_weight: float = 100.0
+    clavicle_prior_weight: float = 30.0
     swing_prior_weight: float = 2.0
     relaxed_accel_factor: float = 1.0
     force_rate_weight: float = None
@@ -445,6 +461,8 @@ class Settings:
                   ("force_weight", self.force_weight >= 0),
                   ("prior_weight", self.prior_weight >= 0),
                   ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
+                  ("clavicle_prior_weight", isinstance(self.clavicle_prior_weight, (int, float))
+                   and 0 <= float(self.clavicle_prior_weight) < float("inf")),
                   ("relaxed_accel_factor", isinstance(self.relaxed_accel_factor, (int, float))
                    and 0 < float(self.relaxed_accel_factor) <= 1),
                   ("swing_prior_weight", self.swing_prior_weight is None or (
@@ -1294,6 +1312,12 @@ def out_of_plane_dofs():
     return np.array([i for i, d in enumerate(DOF_NAMES) if d.split(".")[-1] in OUT_OF_PLANE_DOFS])
 
 
+def clavicle_dofs():
+    """Indices of ``CLAVICLE_DOFS``' dofs (each clavicle's elevation and protraction)."""
+    return np.array([i for i, d in enumerate(DOF_NAMES)
+                     if d.startswith("clavicle.") and d.split(".")[-1] in CLAVICLE_DOFS])
+
+
 def swing_dofs():
     """Indices of the flexion dofs of ``SWING_BONES`` (shoulders, elbows, hips, knees)."""
     return np.array([i for i, d in enumerate(DOF_NAMES)
@@ -1304,6 +1328,7 @@ def prior_weights(settings):
     """Weight (37,) of each dof's pull to the key poses' interpolation (``Settings``)."""
     w = np.full(N_DOFS, float(settings.prior_weight))
     w[out_of_plane_dofs()] = float(settings.out_of_plane_prior_weight)
+    w[clavicle_dofs()] = float(settings.clavicle_prior_weight)
     if settings.swing_prior_weight is not None:
         w[swing_dofs()] = float(settings.swing_prior_weight)
     return w

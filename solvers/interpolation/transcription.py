@@ -18,7 +18,8 @@ controls).
 Objective: robust reprojection (``Settings.robust``) of every weighted
 observation in units of the pixel noise + ``torque_weight`` sum |u / (m g 1 m)|^2
 + ``accel_weight`` sum |qdd dt^2|^2 + ``prior_weight`` sum |q - q_linear|^2 (with
-``out_of_plane_prior_weight`` on the abductions, twists, bends and toe-outs) +
+``out_of_plane_prior_weight`` on the abductions, twists, bends and toe-outs,
+``clavicle_prior_weight`` on the clavicles) +
 ``force_weight`` sum |beta|^2.
 
 The program goes to IPOPT as casadi Callbacks over one :class:`Oracle`
@@ -332,13 +333,13 @@ class SegmentProgram:
     def reweight(self, settings):
         """Solve next with ``settings``, which may differ from the program's in the pull
         on the key poses' interpolation (``prior_weight``, ``swing_prior_weight``,
-        ``out_of_plane_prior_weight``) and the acceleration weight (``accel_weight``,
+        ``out_of_plane_prior_weight``, ``clavicle_prior_weight``) and the acceleration weight (``accel_weight``,
         ``relaxed_accel_factor``) alone.  False (and the program unchanged) when the new
         weights would change the Hessian's pattern (a weight of zero): build a new
         program then."""
         from dataclasses import replace
-        keep = ("prior_weight", "swing_prior_weight", "out_of_plane_prior_weight", "accel_weight",
-                "relaxed_accel_factor")
+        keep = ("prior_weight", "swing_prior_weight", "out_of_plane_prior_weight",
+                "clavicle_prior_weight", "accel_weight", "relaxed_accel_factor")
         if replace(settings, **{k: getattr(self.prob.settings, k) for k in keep}) != self.prob.settings:
             raise ValueError("reweight: only the prior and acceleration weights may change")
         if not self.orc.reweight(settings):

@@ -232,7 +232,7 @@ def test_hessian_pattern_holds_every_gauss_newton_entry():
     assert orc.H_sp.nnz < 0.8 * sum(int(v.sum()) ** 2 for v in (lay.win_x >= 0)) / 2
 
 
-def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
+def test_out_of_plane_and_clavicle_dofs_get_their_own_pull_in_value_gradient_and_hessian():
     from solvers.interpolation import problem as pr
     from solvers.interpolation.layout import Layout, initial_guess
     from solvers.interpolation.oracle import Oracle
@@ -245,10 +245,11 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
     assert not {"femur.L.flex", "tibia.R.flex", "root.tx"} & {DOF_NAMES[i] for i in oop}
     rng = np.random.default_rng(3)
     # each weight alone: the value must count its own dofs and none of the others
-    for w_in, w_out in ((10.0, 0.0), (0.0, 100.0)):
+    for w_in, w_out, w_cl in ((10.0, 0.0, 0.0), (0.0, 100.0, 0.0), (0.0, 0.0, 30.0)):
         prob = pr.build_problem(capture, kr, "athlete",
                                 pr.Settings(prior_weight=w_in, out_of_plane_prior_weight=w_out,
-                                            swing_prior_weight=None, **only_prior))
+                                            clavicle_prior_weight=w_cl, swing_prior_weight=None,
+                                            **only_prior))
         seg = prob.segment(1)
         lay = Layout(seg, prob.dt, prob.settings)
         orc = Oracle(prob, seg, lay, physics=False)
@@ -260,6 +261,7 @@ def test_out_of_plane_dofs_get_their_own_pull_in_value_gradient_and_hessian():
         dev = (Q - seg.key_interpolation()) ** 2
         weights = np.full(len(DOF_NAMES), w_in)
         weights[oop] = w_out
+        weights[pr.clavicle_dofs()] = w_cl
         assert orc.f(x + dx) == pytest.approx(float(np.sum(weights * dev)), rel=1e-9)
         # a quadratic: the gradient's change is the constant Hessian times the step
         H = orc.H_const.tocsr()

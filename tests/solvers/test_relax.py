@@ -2,10 +2,13 @@
 
 The generated walk with two keyframes a gait cycle apart: the key poses' interpolation
 says the limbs do not swing, and the firm pull holds them back where the images see the
-swing along the viewing rays.  Relaxed, the swing comes back.
+swing along the viewing rays.  Relaxed, the swing comes back.  The clavicles' own pull
+is checked on table 1's run (needs ``../shared/evaldata``; skipped without it).
 """
 
+import os
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +22,8 @@ from solvers.skeleton import DOF_NAMES, forward_kinematics
 from test_interpolation import make_scene  # noqa: E402  (tests/solvers is on sys.path)
 
 pytestmark = pytest.mark.usefixtures("private_function_cache")
+ROOT = Path(__file__).resolve().parents[2]
+EVALDATA = Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +48,9 @@ def test_swing_dofs_are_the_limbs_flexion_and_get_their_own_weight():
                                      swing_prior_weight=2.0))
     assert np.all(w[pr.swing_dofs()] == 2.0)
     assert np.all(w[pr.out_of_plane_dofs()] == 100.0)
-    rest = np.setdiff1d(np.arange(len(DOF_NAMES)), np.r_[pr.swing_dofs(), pr.out_of_plane_dofs()])
+    assert np.all(w[pr.clavicle_dofs()] == pr.Settings().clavicle_prior_weight)
+    rest = np.setdiff1d(np.arange(len(DOF_NAMES)),
+                        np.r_[pr.swing_dofs(), pr.out_of_plane_dofs(), pr.clavicle_dofs()])
     assert np.all(w[rest] == 10.0)
     # the firm settings pull the swing as the other in-plane dofs
     firm = pr.prior_weights(pr.firm_settings(pr.Settings(prior_weight=10.0, swing_prior_weight=2.0)))
@@ -51,6 +58,20 @@ def test_swing_dofs_are_the_limbs_flexion_and_get_their_own_weight():
     for bad in (-1.0, float("inf"), "2"):
         with pytest.raises(ValueError, match="swing_prior_weight"):
             pr.Settings(swing_prior_weight=bad).validate()
+
+
+def test_the_clavicles_have_their_own_weight_between_the_others():
+    names = {DOF_NAMES[i] for i in pr.clavicle_dofs()}
+    assert names == {f"clavicle.{s}.{d}" for s in "LR" for d in ("elevate", "protract")}
+    assert not set(pr.clavicle_dofs()) & (set(pr.out_of_plane_dofs()) | set(pr.swing_dofs()))
+    s = pr.Settings()
+    assert s.prior_weight < s.clavicle_prior_weight < s.out_of_plane_prior_weight
+    w = pr.prior_weights(pr.Settings(clavicle_prior_weight=7.0))
+    assert np.all(w[pr.clavicle_dofs()] == 7.0)
+    assert w[DOF_NAMES.index("humerus.L.flex")] == s.swing_prior_weight
+    for bad in (-1.0, float("inf"), "30"):
+        with pytest.raises(ValueError, match="clavicle_prior_weight"):
+            pr.Settings(clavicle_prior_weight=bad).validate()
 
 
 def test_relaxing_needs_the_images_and_a_lighter_pull():
@@ -192,3 +213,36 @@ def test_by_default_the_relaxed_pass_keeps_the_acceleration_weight(walk):
     light, _ = out[pr.Settings().swing_prior_weight]
     for d in light.diagnostics["segments"]:
         assert d["relaxed"]["kept"] and "accel_weight" not in d and "accel_weight" not in d["relaxed"]
+
+
+def _bench_interpolation():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_interp", ROOT / "benchmarks" / "interpolation.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+needs_run = pytest.mark.skipif(not (EVALDATA / "deepmimic" / "humanoid3d_run.txt").is_file(),
+                               reason="needs ../shared/evaldata (the DeepMimic run)")
+
+
+@needs_run
+def test_a_runner_swings_the_arm_back_from_the_shoulder_not_by_shrugging():
+    # table 1's run, true key poses 23 frames apart: the recording's left arm swings 1 rad
+    # back from the shoulder; no tracked point is on the shoulder, so at the in-plane pull a
+    # clavicle rose instead (0.78 rad, the recording's 0.06)
+    bench = _bench_interpolation()
+    capture, truth, kr = bench.scene(bench.load("run", True), seed=0)
+    elevate = [DOF_NAMES.index(f"clavicle.{s}.elevate") for s in "LR"]
+    out = {}
+    for w in (pr.Settings().prior_weight, pr.Settings().clavicle_prior_weight):
+        a = interpolate(capture, kr, Log(), pr.Settings(clavicle_prior_weight=w)).actors[0]
+        assert a.diagnostics["status"] == "converged"
+        q = np.asarray(a.dof_values)
+        shrug = float(np.abs(q[:, elevate] - truth.q[np.asarray(a.frames) - 1][:, elevate]).max())
+        out[w] = shrug, _error_cm(a, truth)
+    (shrug_weak, err_weak), (shrug, err) = out.values()
+    assert shrug_weak > 0.5
+    assert shrug < 0.5 * shrug_weak
+    assert err < err_weak - 0.5
