@@ -162,7 +162,7 @@ def metrics(q, truth, lengths, mass, sole, capture, seconds, status, root_pct=No
             side = c.point[-2:]
             i = f[roll] - 1
             tip = framemodel.tip_position(X[i, j], X[i, names.POINT_INDEX["ankle" + side]], lengths, side,
-                                          sole["toe"])
+                                          sole["toe"], fraction=pr.tip_fraction(capture.actors[0]))
             slides.extend(np.linalg.norm(tip[:, :2] - tip[:, :2].mean(0), axis=1))
     for point in names.FOOT_CONTACT_POINTS:
         h = sole["ankle" if point.startswith("ankle") else "toe"]

@@ -117,7 +117,8 @@ class VIDEOMOCAP_PG_actor(bpy.types.PropertyGroup):
         name="Shoe Lift, Heel",
         description="How far the actor's shoes lift the heel above the bare foot (Shoes sets a "
                     "trainer's 3 cm); added to the solve's bare-foot estimate while Heel Height is 0 "
-                    "(at the actor's height, or its solved size when the height is 0)",
+                    "(at the actor's height, or its solved size when the height is 0). Above 0 the "
+                    "feet push off at the shoes' front",
         default=0.0, min=0.0, soft_max=0.1, max=0.2, precision=3, unit='LENGTH')
     ball_lift_m: FloatProperty(
         name="Shoe Lift, Ball",

@@ -14,7 +14,8 @@ A ground force acts at the sole point straight below its joint point (at the
 sole height), a point of the foot body; a fixed-contact force at the point.
 A ball-of-foot contact also carries a force at its toe tip: a point on the
 ground ``TOE_TIP_FRACTION`` of the metatarsal ahead of the ball along the
-foot's heading.  The toes are not a segment of the model: a force on them
+foot's heading (``SHOE_TIP_FRACTION`` in shoes: the frame Functions take it as the
+fourth number of ``sole``).  The toes are not a segment of the model: a force on them
 reaches the foot through the ball, with the moment of its lever arm, so the
 tip is a point of the foot body like the sole points.  With it the centre of
 pressure can move from the ball to the toes (a push-off needs it: two balls
@@ -64,6 +65,11 @@ N_APPLY = len(APPLY_POINTS)
 TIP_OF = {"tip.L": "toe.L", "tip.R": "toe.R"}
 # toe tip ahead of the ball of the foot, as a fraction of the metatarsal length
 TOE_TIP_FRACTION = 0.35
+# the same for a foot in shoes (the capture's footwear_lift_m): a shoe pushes off at its
+# front, farther ahead; the recorded shod runner's centre of pressure at push-off lies 7-13
+# cm ahead of the ball (docs/design/interpolation.md, "Session 28: a shoe pushes off at its
+# front")
+SHOE_TIP_FRACTION = 0.7
 # a ball rolls up about its toe tip to at most this fraction of their distance (the
 # interpolation's rows hold a rolling ball under it); the tip's reach stops shrinking at
 # ROLL_CAP, above that, so that the formula is smooth where those rows hold the ball
@@ -91,11 +97,12 @@ N_ACT = N_DOFS - N_ROOT_DOFS
 _FOOT_BODY = {p: "metatarsal" + p[-2:] for p in names.FOOT_CONTACT_POINTS}
 
 
-def tip_position(P_toe, P_ankle, lengths, side, sole_toe, rest=None):
+def tip_position(P_toe, P_ankle, lengths, side, sole_toe, rest=None, fraction=TOE_TIP_FRACTION):
     """World position(s) of a toe tip on the ground (numpy): ``P_*`` (..., 3).
 
     ``sole_toe``: the ball's sole height; ``rest``: the height it rests at (default
-    ``sole_toe``).  The tip is on the floor under the rest, ``rest - sole_toe``: a ball at
+    ``sole_toe``); ``fraction``: the tip's reach ahead of the ball as a fraction of the
+    metatarsal (``TOE_TIP_FRACTION``, ``SHOE_TIP_FRACTION`` in shoes).  The tip is on the floor under the rest, ``rest - sole_toe``: a ball at
     its rest puts it ``reach`` ahead and ``sole_toe`` down; lifted above it (the foot
     rolled onto its toes) nearer below the ball, the reach shrinking as if the tip stayed
     ``sqrt(reach^2 + sole_toe^2)`` from the ball (the lift counted smoothly from the rest,
@@ -104,7 +111,7 @@ def tip_position(P_toe, P_ankle, lengths, side, sole_toe, rest=None):
     rest = sole_toe if rest is None else rest
     h = np.asarray(P_toe - P_ankle, float)[..., :2]
     h = h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-9)
-    reach = TOE_TIP_FRACTION * np.asarray(lengths)[names.BONE_INDEX["metatarsal" + side]]
+    reach = fraction * np.asarray(lengths)[names.BONE_INDEX["metatarsal" + side]]
     radius = np.sqrt(reach ** 2 + sole_toe ** 2)
     g = np.minimum(sole_toe + ball_lift(P_toe[..., 2] - rest)[0], ROLL_CAP * radius)
     out = np.array(P_toe, float, copy=True)
@@ -396,7 +403,9 @@ def frame_functions(fixed_points=()):
     Returns
     -------
     values : casadi.Function
-        ``(z, lengths, params, sole[2], mu, mg, cam[15]) -> (proj, u, root, P)``.
+        ``(z, lengths, params, sole[4], mu, mg, cam[15]) -> (proj, u, root, P)``;
+        ``sole``: the heel's and the ball's sole heights, the height the balls rest at
+        (m) and the toe tip's reach (a fraction of the metatarsal).
     jacobians : casadi.Function
         Same inputs ``-> (proj, u, root, P, J_proj (36 x 37), J_u (31 x nz),
         J_root (6 x nz), J_P (54 x 37))``; the projection and point Jacobians
@@ -500,7 +509,7 @@ def _build_frame_functions(fixed_points):
     ffix = ca.reshape(z[o + N_APPLY * N_BASIS:], 3, nf) if nf else ca.SX(3, 0)
     L = ca.SX.sym("lengths", len(names.BONES))
     prm = ca.SX.sym("params", dynamics_link.n_params())
-    sole = ca.SX.sym("sole", 3)
+    sole = ca.SX.sym("sole", 4)
     mu = ca.SX.sym("mu")
     mg = ca.SX.sym("mg")
     cam = ca.SX.sym("cam", N_CAM)
@@ -522,7 +531,7 @@ def _build_frame_functions(fixed_points):
             side = p[-2:]
             heading = (pts["toe" + side] - pts["ankle" + side])[:2]
             heading = heading / ca.sqrt(ca.sumsqr(heading) + 1e-12)
-            reach = TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal" + side]]
+            reach = sole[3] * L[names.BONE_INDEX["metatarsal" + side]]
             # the tip (tip_position's twin): reach ahead and h down from a ball at its rest
             # (sole[2]); lifted above it (rolled onto its toes at a take-off,
             # oracle.Oracle.toe_roll) nearer below the ball, on the same floor
@@ -599,7 +608,7 @@ def physics_hessian_function(fixed_points=(), which="both"):
     z = ca.SX.sym("z", nz)
     L = ca.SX.sym("lengths", len(names.BONES))
     prm = ca.SX.sym("params", dynamics_link.n_params())
-    sole = ca.SX.sym("sole", 3)
+    sole = ca.SX.sym("sole", 4)
     mu = ca.SX.sym("mu")
     mg = ca.SX.sym("mg")
     cam = ca.SX.sym("cam", N_CAM)

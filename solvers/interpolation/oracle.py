@@ -274,7 +274,7 @@ class Oracle:
         roll = np.isin(self.cr_kind, (_ROLL, _BELOW))
         for r in np.flatnonzero(roll):
             side = names.POINTS[self.cr_j[r]][-2:]
-            reach[r] = framemodel.TOE_TIP_FRACTION * self.prob.lengths[names.BONE_INDEX["metatarsal" + side]]
+            reach[r] = self.prob.tip_fraction * self.prob.lengths[names.BONE_INDEX["metatarsal" + side]]
         self.roll_reach = reach
         self.roll_sole = self.prob.sole["toe"]
         self.roll_floor = self.prob.toe_rest() - self.roll_sole

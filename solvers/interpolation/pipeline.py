@@ -423,7 +423,7 @@ def _contact_forces(prob, solutions, X):
         if point in tips:
             side = point[-2:]
             tip_pos = framemodel.tip_position(X[:, j], X[:, _P["ankle" + side]], prob.lengths, side,
-                                              prob.sole["toe"], prob.toe_rest())
+                                              prob.sole["toe"], prob.toe_rest(), prob.tip_fraction)
             f_tip = forces[:, tips[point]]
             total = f + f_tip
             wsum = np.maximum(f[:, 2], 0) + np.maximum(f_tip[:, 2], 0)
@@ -476,7 +476,7 @@ def _tip_slide(prob, X, point, frames):
     side = point[-2:]
     i = np.array([prob.index(f) for f in frames])
     tip = framemodel.tip_position(X[i, _P[point]], X[i, _P["ankle" + side]], prob.lengths, side,
-                                  prob.sole["toe"], prob.toe_rest())
+                                  prob.sole["toe"], prob.toe_rest(), prob.tip_fraction)
     return np.linalg.norm(tip[:, :2] - tip[:, :2].mean(axis=0), axis=1)
 
 

@@ -35,6 +35,7 @@ from ..errors import SolveError
 from ..skeleton import DOF_NAMES, N_DOFS, forward_kinematics
 from ..skeleton.definition import (DEFAULT_BONE_LENGTHS_M, REFERENCE_HEIGHT_M,
                                    default_sole_heights)
+from . import framemodel
 
 __all__ = ["Settings", "ProblemError", "GroundPhase", "FixedPhase", "DistancePhase",
            "ActorProblem", "Segment", "build_problem", "SOURCES", "FOOT_POINTS"]
@@ -49,6 +50,9 @@ KEY_POSE_MODES = ("auto", "hard", "refit", "soft")
 OUT_OF_PLANE_DOFS = ("abduct", "twist", "bend", "toe_out")
 # the shoulder girdle's dofs, by their last name part (Settings.clavicle_prior_weight)
 CLAVICLE_DOFS = ("elevate", "protract")
+# a stated ball height this far (m) above the bare foot's says the actor wears shoes
+# (tip_fraction); the recorded subjects' shoes stand 3.0 / 5.7 cm above it
+SHOD_BALL_M = 0.01
 # the limbs whose flexion is their swing (Settings.swing_prior_weight)
 SWING_BONES = ("humerus", "radius", "femur", "tibia")
 # Settings.contact_soft_ends_s's default
@@ -200,8 +204,9 @@ class Settings:
         last frame a ball of foot contact that ends in a take-off (no contact on
         the far side: a runner's or a jumper's push-off) may roll up about its toe
         tip (:func:`toe_roll_frames`): the tip keeps the ball's place on the floor
-        (``framemodel.tip_position``, ``TOE_TIP_FRACTION`` of the metatarsal ahead
-        and the sole height down when the ball rests), the ball rises above its
+        (``framemodel.tip_position``, ``TOE_TIP_FRACTION`` of the metatarsal ahead,
+        ``SHOE_TIP_FRACTION`` in shoes: :func:`tip_fraction`, and the sole height
+        down when the ball rests), the ball rises above its
         sole and pushes no more (the tip does).  Held on the floor to the last
         frame instead, the ball pulls the body down, and the flight's start is a
         one-frame push of several body weights.  Measured (docs/design/
@@ -688,6 +693,8 @@ class ActorProblem:
     # foot point -> the height (m) it rests at in ground contact (_rest_heights); a point
     # not in it rests at its stated sole height
     rest_heights: dict = field(default_factory=dict)
+    # the toe tip's reach ahead of the ball, a fraction of the metatarsal (tip_fraction)
+    tip_fraction: float = framemodel.TOE_TIP_FRACTION
 
     @property
     def dt(self):
@@ -698,10 +705,11 @@ class ActorProblem:
         return touching_frames(self.frames, self.ground, self.fixed)
 
     def frame_soles(self):
-        """The frame Functions' ``sole`` (m): the heel's and the ball's stated sole heights,
-        and the height the balls rest at (``sole_height``, the mean of the two), above which
-        a ball has rolled about its toe tip (``framemodel.tip_position``)."""
-        return [self.sole["ankle"], self.sole["toe"], self.toe_rest()]
+        """The frame Functions' ``sole``: the heel's and the ball's stated sole heights (m),
+        the height the balls rest at (``sole_height``, the mean of the two; m), above which
+        a ball has rolled about its toe tip (``framemodel.tip_position``), and the tip's
+        reach (``tip_fraction``)."""
+        return [self.sole["ankle"], self.sole["toe"], self.toe_rest(), self.tip_fraction]
 
     def toe_rest(self):
         """Height (m) the balls rest at: the mean of their ``sole_height``."""
@@ -1144,6 +1152,23 @@ def _rolled_heel_places(ground, P_key, key_frames, lengths, rest):
     return out
 
 
+def tip_fraction(capture_actor):
+    """The toe tip's reach ahead of the ball for ``capture_actor`` (a fraction of the
+    metatarsal): ``framemodel.SHOE_TIP_FRACTION`` when its capture says it wears footwear,
+    else ``framemodel.TOE_TIP_FRACTION``.  Footwear: a ``footwear_lift_m`` above zero (the
+    add-on's Shoes, ``reconstruct --shoes``), or a stated ball height (``sole_heights_m``,
+    which includes the shoe) more than ``SHOD_BALL_M`` above the bare foot's at the actor's
+    height."""
+    lift = capture_actor.footwear_lift_m or {}
+    if any(float(v) > 0 for v in lift.values()):
+        return framemodel.SHOE_TIP_FRACTION
+    ball = (capture_actor.sole_heights_m or {}).get("toe")
+    bare = default_sole_heights(capture_actor.height_m or REFERENCE_HEIGHT_M)["toe"]
+    if ball is not None and float(ball) > bare + SHOD_BALL_M:
+        return framemodel.SHOE_TIP_FRACTION
+    return framemodel.TOE_TIP_FRACTION
+
+
 def toe_roll_frames(frames, ground, fixed, dt, roll_s):
     """Clip frames where a ball of foot rolls up about its toe tip before a take-off.
 
@@ -1267,7 +1292,8 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     settings = settings.for_flights(flights)
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
-                        distance, flights, settings, warnings, rest_heights=rest)
+                        distance, flights, settings, warnings, rest_heights=rest,
+                        tip_fraction=tip_fraction(actor))
 
 
 def clip_phases(phases, a, b):

@@ -285,7 +285,7 @@ def warm_start_vector(prob, seg, q, contact_forces):
                 ball = X[t, _P[p]].copy()
                 ball[2] -= h
                 tip = framemodel.tip_position(X[t, _P[p]], X[t, _P["ankle" + side]], prob.lengths, side,
-                                              prob.sole["toe"], prob.toe_rest())
+                                              prob.sole["toe"], prob.toe_rest(), prob.tip_fraction)
                 d = tip - ball
                 share = float(np.clip(np.dot(np.asarray(cf.position[i]) - ball, d) / max(d @ d, 1e-12), 0, 1))
                 if lay.beta_idx[t, kt, 0] < 0:

@@ -119,7 +119,9 @@ def test_the_solvers_run_the_compiled_functions_with_the_virtual_machines_number
                         rng.normal(size=(37, n)) * 3, rng.uniform(size=(vm.values.size1_in(0) - 111, n)) * 0.1])
     L = default_bone_lengths(1.7)
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
-    args = [z, L, dynamics_link.body_parameters(L, 65.0), [0.07, 0.02, 0.02], 0.8, 65.0 * 9.81,
+    # the sole's fourth number, the toe tip's reach: a shoe's, so that it is an input
+    sole = [0.07, 0.02, 0.02, framemodel.SHOE_TIP_FRACTION]
+    args = [z, L, dynamics_link.body_parameters(L, 65.0), sole, 0.8, 65.0 * 9.81,
             np.repeat(cam[:, None], n, axis=1)]
     for a, b in ((vm.values, shipped.values), (vm.jacobians, shipped.jacobians)):
         assert (a.class_name(), b.class_name()) == ("SXFunction", "External")

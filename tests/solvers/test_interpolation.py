@@ -89,7 +89,7 @@ def ground_generalized_forces(q, L, sole, forces):
     """The numpy twin of the frame model's ground forces: ``J^T f`` (37,) of ``forces`` (6, 3)
     (N) at ``framemodel.APPLY_POINTS`` as body-fixed points of the feet (the sole points
     below their joints, the toe tips at ``tip_position``), and those points (6, 3).
-    ``sole``: the frame Functions' three numbers."""
+    ``sole``: the frame Functions' four numbers."""
     from solvers.interpolation import framemodel
     X = forward_kinematics(q, L)
     R = segment_orientations(q, L)
@@ -100,7 +100,7 @@ def ground_generalized_forces(q, L, sole, forces):
         h = sole[0] if joint.startswith("ankle") else sole[1]
         c = X[P[joint]] - [0.0, 0.0, h]
         if p in framemodel.TIP_OF:
-            c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h, sole[2])
+            c = framemodel.tip_position(X[P[joint]], X[P["ankle" + side]], L, side, h, sole[2], sole[3])
         offset = R["metatarsal" + side].T @ (c - X[P[joint]])
         ext = ext + dynamics.contact_jacobian(q, L, joint, offset=offset).T @ forces[k]
         where.append(c)
@@ -115,11 +115,13 @@ def test_frame_model_equals_dynamics_with_contact_jacobians():
     L = default_bone_lengths(1.7)
     prm = dynamics_link.body_parameters(L, 65.0)
     mg = 65.0 * G
-    sole, mu = [0.07, 0.02, 0.02], 0.8
+    mu = 0.8
     rng = np.random.default_rng(3)
     D = framemodel.friction_basis(mu)
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
-    for _ in range(3):
+    # bare feet and shoes: the toe tip's reach is the fourth number of ``sole``
+    bare, shod = [0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION], [0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]
+    for sole in (bare, bare, shod):
         q, qd, qdd = rng.normal(size=37) * 0.3, rng.normal(size=37), rng.normal(size=37) * 3
         beta = rng.uniform(size=(framemodel.N_APPLY, 4)) * 0.1
         ff = rng.normal(size=3) * 0.1

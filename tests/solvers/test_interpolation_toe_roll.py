@@ -91,19 +91,21 @@ def test_frame_model_applies_a_lifted_balls_push_at_its_tip():
     L = default_bone_lengths(1.7)
     prm = dynamics_link.body_parameters(L, 65.0)
     mg = 65.0 * G
-    sole, mu = [0.07, 0.02, 0.02], 0.8
+    mu = 0.8
     D = framemodel.friction_basis(mu)
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
     rng = np.random.default_rng(5)
-    checked = 0
-    for _ in range(20):
+    checked = {}
+    # bare feet, then shoes (the tip twice as far ahead of the ball)
+    soles = [[0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION]] * 20 + [[0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]] * 20
+    for sole in soles:
         q = rng.normal(size=37) * 0.15
         X = forward_kinematics(q, L)
         # lift the root so that the lower ball is 1-3 cm above its sole
         q[2] += sole[1] + rng.uniform(0.01, 0.03) - min(X[P["toe.L"], 2], X[P["toe.R"], 2])
         X = forward_kinematics(q, L)
         lifted = [s for s in (".L", ".R") if sole[1] < X[P["toe" + s], 2] < 0.9 * np.hypot(
-            framemodel.TOE_TIP_FRACTION * L[names.BONE_INDEX["metatarsal" + s]], sole[1])]
+            sole[3] * L[names.BONE_INDEX["metatarsal" + s]], sole[1])]
         if not lifted:
             continue
         qd, qdd = rng.normal(size=37), rng.normal(size=37) * 3
@@ -117,8 +119,8 @@ def test_frame_model_applies_a_lifted_balls_push_at_its_tip():
         tau = dynamics.inverse_dynamics(q, qd, qdd, L, prm) - ext
         assert np.allclose(u, tau[6:], atol=1e-8)
         assert np.allclose(root * mg, tau[:6], atol=1e-8)
-        checked += 1
-    assert checked >= 5
+        checked[sole[3]] = checked.get(sole[3], 0) + 1
+    assert len(checked) == 2 and min(checked.values()) >= 5
 
 
 def test_roll_rows_match_finite_differences():
@@ -190,3 +192,45 @@ def test_a_take_off_rolls_onto_the_toe_tip():
             # the push acts at the tip on the floor
             assert np.asarray(cf.position[k])[2] == pytest.approx(rest - sole, abs=1e-3)
     assert errors[0.1] < errors[0.0]
+
+
+def test_a_shod_foot_pushes_off_at_its_shoes_front():
+    """An actor in shoes (``footwear_lift_m``: the add-on's Shoes, ``--shoes``; or a stated
+    ball height well above the bare foot's) has its toe tip ``SHOE_TIP_FRACTION`` of the
+    metatarsal ahead of the ball, in the frame Functions'
+    ``sole`` and in the rolling rows; bare feet (or a lift of zero) keep ``TOE_TIP_FRACTION``;
+    and the shod take-off still converges, its balls held to their tips' places."""
+    from dataclasses import replace
+    from solvers.interpolation import framemodel
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.pipeline import interpolate
+    capture, truth, kr, bare = problem(toe_roll_s=0.1)
+
+    def shod(lift):
+        actor = replace(capture.actors[0], footwear_lift_m={"ankle": lift, "toe": lift})
+        return replace(capture, actors=[actor] + list(capture.actors[1:]))
+
+    assert bare.tip_fraction == framemodel.TOE_TIP_FRACTION < framemodel.SHOE_TIP_FRACTION
+    assert pr.build_problem(shod(0.0), kr, "athlete", pr.Settings()).tip_fraction == framemodel.TOE_TIP_FRACTION
+    # measured heights include the shoe: a ball stated well above the bare foot's is shod
+    from solvers.skeleton.definition import default_sole_heights
+    actor = capture.actors[0]
+    ball = default_sole_heights(actor.height_m)["toe"]
+    for stated, expected in ((ball + 0.03, framemodel.SHOE_TIP_FRACTION),
+                             (ball + 0.005, framemodel.TOE_TIP_FRACTION)):
+        assert pr.tip_fraction(replace(actor, sole_heights_m={"ankle": 0.1, "toe": stated})) == expected
+    assert pr.tip_fraction(replace(actor, sole_heights_m={"ankle": 0.12})) == framemodel.TOE_TIP_FRACTION
+    in_shoes = pr.build_problem(shod(0.03), kr, "athlete", pr.Settings(toe_roll_s=0.1))
+    assert in_shoes.tip_fraction == framemodel.SHOE_TIP_FRACTION
+    assert in_shoes.frame_soles()[3] == framemodel.SHOE_TIP_FRACTION
+    assert bare.frame_soles()[3] == framemodel.TOE_TIP_FRACTION
+    reach = {}
+    for label, prob in (("bare", bare), ("shod", in_shoes)):
+        reach[label] = np.concatenate([oracle(prob, j)[2].roll_reach for j in range(prob.n_segments)])
+    rolling = reach["bare"] > 0
+    assert rolling.any()
+    assert np.allclose(reach["shod"][rolling] / reach["bare"][rolling],
+                       framemodel.SHOE_TIP_FRACTION / framemodel.TOE_TIP_FRACTION, rtol=1e-12)
+    a = interpolate(shod(0.03), kr, Log(), pr.Settings()).actors[0]
+    assert a.diagnostics["status"] == "converged"
+    assert a.diagnostics["contact_slide_mm_mean"] < 1.0
