@@ -120,7 +120,8 @@ def test_frame_model_equals_dynamics_with_contact_jacobians():
     D = framemodel.friction_basis(mu)
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
     # bare feet and shoes: the toe tip's reach is the fourth number of ``sole``
-    bare, shod = [0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION], [0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]
+    bare = [0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION]
+    shod = [0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]
     for sole in (bare, bare, shod):
         q, qd, qdd = rng.normal(size=37) * 0.3, rng.normal(size=37), rng.normal(size=37) * 3
         beta = rng.uniform(size=(framemodel.N_APPLY, 4)) * 0.1

@@ -27,7 +27,8 @@ def _frame_inputs(fn, n, seed=0):
     z[74:111] = rng.normal(size=(37, n)) * 3
     z[111:] = rng.uniform(size=(fn.size1_in(0) - 111, n)) * 0.1
     cam = framemodel.camera_vector(np.eye(3), [0, 0, 5.0], 900.0, [320, 240])
-    return [z, L, dynamics_link.body_parameters(L, 65.0), [0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION], 0.8, 65.0 * 9.81,
+    sole = [0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION]
+    return [z, L, dynamics_link.body_parameters(L, 65.0), sole, 0.8, 65.0 * 9.81,
             np.repeat(cam[:, None], n, axis=1)]
 
 

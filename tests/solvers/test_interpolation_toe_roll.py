@@ -97,7 +97,8 @@ def test_frame_model_applies_a_lifted_balls_push_at_its_tip():
     rng = np.random.default_rng(5)
     checked = {}
     # bare feet, then shoes (the tip twice as far ahead of the ball)
-    soles = [[0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION]] * 20 + [[0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]] * 20
+    soles = ([[0.07, 0.02, 0.02, framemodel.TOE_TIP_FRACTION]] * 20
+             + [[0.10, 0.05, 0.05, framemodel.SHOE_TIP_FRACTION]] * 20)
     for sole in soles:
         q = rng.normal(size=37) * 0.15
         X = forward_kinematics(q, L)
@@ -211,7 +212,8 @@ def test_a_shod_foot_pushes_off_at_its_shoes_front():
         return replace(capture, actors=[actor] + list(capture.actors[1:]))
 
     assert bare.tip_fraction == framemodel.TOE_TIP_FRACTION < framemodel.SHOE_TIP_FRACTION
-    assert pr.build_problem(shod(0.0), kr, "athlete", pr.Settings()).tip_fraction == framemodel.TOE_TIP_FRACTION
+    no_lift = pr.build_problem(shod(0.0), kr, "athlete", pr.Settings())
+    assert no_lift.tip_fraction == framemodel.TOE_TIP_FRACTION
     # measured heights include the shoe: a ball stated well above the bare foot's is shod
     from solvers.skeleton.definition import default_sole_heights
     actor = capture.actors[0]
