@@ -102,8 +102,9 @@ def tip_position(P_toe, P_ankle, lengths, side, sole_toe, rest=None, fraction=TO
 
     ``sole_toe``: the ball's sole height; ``rest``: the height it rests at (default
     ``sole_toe``); ``fraction``: the tip's reach ahead of the ball as a fraction of the
-    metatarsal (``TOE_TIP_FRACTION``, ``SHOE_TIP_FRACTION`` in shoes).  The tip is on the floor under the rest, ``rest - sole_toe``: a ball at
-    its rest puts it ``reach`` ahead and ``sole_toe`` down; lifted above it (the foot
+    metatarsal (``TOE_TIP_FRACTION``, ``SHOE_TIP_FRACTION`` in shoes).  The tip is on the
+    floor under the rest, ``rest - sole_toe``: a ball at its rest puts it ``reach`` ahead
+    and ``sole_toe`` down; lifted above it (the foot
     rolled onto its toes) nearer below the ball, the reach shrinking as if the tip stayed
     ``sqrt(reach^2 + sole_toe^2)`` from the ball (the lift counted smoothly from the rest,
     :func:`ball_lift`, and up to ``ROLL_CAP`` of that distance)."""
