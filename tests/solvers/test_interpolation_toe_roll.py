@@ -198,9 +198,9 @@ def test_a_take_off_rolls_onto_the_toe_tip():
 def test_a_shod_foot_pushes_off_at_its_shoes_front():
     """An actor in shoes (``footwear_lift_m``: the add-on's Shoes, ``--shoes``; or a stated
     ball height well above the bare foot's) has its toe tip ``SHOE_TIP_FRACTION`` of the
-    metatarsal ahead of the ball, in the frame Functions'
-    ``sole`` and in the rolling rows; bare feet (or a lift of zero) keep ``TOE_TIP_FRACTION``;
-    and the shod take-off still converges, its balls held to their tips' places."""
+    metatarsal ahead of the ball, in the frame Functions' ``sole`` and in the rolling rows;
+    bare feet (or a lift of zero) keep ``TOE_TIP_FRACTION``; and the shod take-off still
+    converges, its contacts sliding less than 1 mm."""
     from dataclasses import replace
     from solvers.interpolation import framemodel
     from solvers.interpolation import problem as pr
