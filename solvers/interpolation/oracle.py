@@ -43,11 +43,6 @@ N_D = N_DOFS
 _POINT, _HEIGHT, _LINE, _DIST, _ABOVE, _ROLL, _BELOW = 0, 1, 2, 3, 4, 5, 6
 # kinds whose rows also move a second point (cr_i2: its index)
 _TWO_POINTS = (_DIST, _ROLL)
-# a soft contact end: the objective pays this x (sole gap, m) x (the point's vertical force,
-# m g).  A penalty, not a constraint row: as a row (gap x force <= eps) IPOPT declared
-# generated walks infeasible (complementarity rows have no constraint qualification).
-# 1e4 and 1e5 made table 1 with estimated key poses worse (the jump 8.97, 16.7 cm)
-COMPL_WEIGHT = 1e3
 # contact rows are multiplied by this, so one tolerance (a fraction of m g for the root
 # rows) reads as a tenth of it in metres for the contacts: 1e-3 -> 0.1 mm
 CONTACT_SCALE = 10.0
@@ -152,6 +147,10 @@ class Oracle:
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
         self.w_acc = s.accel_weight * layout.dt ** 4
         self.w_force = s.force_weight
+        # a soft contact end pays this x (sole gap, m) x (the point's vertical force, m g).
+        # A penalty, not a constraint row: as a row (gap x force <= eps) IPOPT declared
+        # generated walks infeasible (complementarity rows have no constraint qualification)
+        self.w_compl = s.soft_end_weight
         self.w_prior = prior_weights(s)                     # (37,)
         self.w_target = 1e-6
         self.q_prior = seg.key_interpolation()
@@ -230,7 +229,7 @@ class Oracle:
                     rows += [(_POINT, t, _P[point], c, i, -1, 0) for c in range(3)]
             elif (t, point) in soft:
                 # a soft end: the point keeps its place on the floor plane but may be above it,
-                # where it may not push (the objective's COMPL_WEIGHT term): a labelled contact
+                # where it may not push (the objective's soft_end_weight term): a labelled contact
                 # that begins or ends a frame off.  Beside a held heel a ball keeps the heel-ball
                 # line only (its x and y held too fix the foot's pitch: measured infeasible when
                 # the two places came from different key poses)
@@ -924,7 +923,7 @@ class Oracle:
         if not len(self.compl_t):
             return 0.0
         gap, force = self._compl_parts(x, c)
-        return COMPL_WEIGHT * float(gap @ force)
+        return self.w_compl * float(gap @ force)
 
     def g(self, x):
         c = self.evaluate(x)
@@ -955,7 +954,7 @@ class Oracle:
         soft = len(self.compl_t) > 0
         if soft:
             gap, force = self._compl_parts(x, c)
-            np.add.at(gz[:, 0, :N_D], self.compl_t, COMPL_WEIGHT * force[:, None]
+            np.add.at(gz[:, 0, :N_D], self.compl_t, self.w_compl * force[:, None]
                       * c["J_P"][self.compl_t, 3 * self.compl_j + 2])
         gw = self._z_to_window(gz)[:, 0, :]
         grad = np.zeros(lay.nx)
@@ -963,7 +962,7 @@ class Oracle:
         np.add.at(grad, lay.win_x[m], gw[m])
         if soft:
             for cols, g_ in zip(self.compl_beta, gap):
-                grad[cols] += COMPL_WEIGHT * g_
+                grad[cols] += self.w_compl * g_
         Q = c["Q"]
         for dofs, nc, B0, B1, B2, idx in lay.groups:
             gC = (2 * self.w_acc * (B2.T @ Q[2][:, dofs])

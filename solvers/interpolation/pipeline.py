@@ -161,6 +161,10 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     if settings.force_rate_weight is None and prob.settings.force_rate_weight > 0:
         log.info(f"actor {name!r} never leaves the ground: its contact forces are kept from jumping "
                  f"between frames, as a walker's do (force rate {prob.settings.force_rate_weight:g})")
+    if settings.force_weight is None and prob.flights:
+        log.info(f"actor {name!r} leaves the ground: its contact forces are spread over each stance "
+                 f"rather than taken in one frame by a straight leg (force weight "
+                 f"{prob.settings.force_weight:g})")
     unknown = [ph for ph in prob.ground if ph.target is None]
     if unknown:
         log.info(f"actor {name!r}: {len(unknown)} ground contact phase(s) have no keyframe; their "
@@ -523,7 +527,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "root_violation": float(sol.stats["root_violation"]),
                           "contact_violation_m": float(sol.stats["contact_violation_m"]),
                           # decided per actor when not given (Settings.for_flights)
-                          "force_rate_weight": float(s.force_rate_weight)})
+                          "force_rate_weight": float(s.force_rate_weight),
+                          "force_weight": float(s.force_weight)})
         if "accel_weight" in sol.stats:   # loosened or relaxed: the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not

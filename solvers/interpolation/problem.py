@@ -80,6 +80,16 @@ GROUNDED_FORCE_RATE = 10.0
 # (whose centre of mass the force rate already smooths; same note)
 ACCEL_WEIGHT = 3000.0
 GROUNDED_ACCEL_WEIGHT = 100.0
+# Settings.force_weight's default for an actor that flies, and for one that never does
+# (docs/design/interpolation.md, "Session 28: a flying actor's forces spread over its stance")
+FLIGHT_FORCE_WEIGHT = 30.0
+GROUNDED_FORCE_WEIGHT = 1e-3
+# Settings.soft_end_weight's default for an actor that flies, and for one that never does:
+# against the heavier force weight a lifting point's gap must cost more, or the per-point
+# squared force splits the load onto it (same note).  1e4 and 1e5 for every actor, with the
+# light force weight, made table 1 with estimated key poses worse (the jump 8.97, 16.7 cm)
+FLIGHT_SOFT_END_WEIGHT = 3e4
+GROUNDED_SOFT_END_WEIGHT = 1e3
 
 
 @dataclass(frozen=True)
@@ -113,9 +123,23 @@ class Settings:
         shape the limbs (measured in
         session 6, rate 10: table 1's walk 5.74 -> 4.66 cm, the OpenSim walk's
         full trial 7.0 -> 6.5 % body weight, with held key poses 14.7 -> 7.7 %).
-    force_weight : float
-        Small weight on the squared contact forces (units of ``m g``): makes
-        the split among the friction basis vectors unique.
+    force_weight : float or None
+        Weight on the squared contact forces (their friction-basis coefficients,
+        units of ``m g``).  None (the default): ``FLIGHT_FORCE_WEIGHT`` (30) for an
+        actor that flies, ``GROUNDED_FORCE_WEIGHT`` (1e-3, which only makes the
+        split among the basis vectors unique) for one that never does
+        (:meth:`for_flights`).  Minimum torque alone puts a runner's or a jumper's
+        load where a straight leg takes it for free: one-frame spikes of 4-5 body
+        weights at landings and take-offs, next to stance frames with no force at
+        all.  The heavier weight spreads the same impulse over the stance.
+        Measured (docs/design/interpolation.md, "Session 28: a flying actor's forces
+        spread over its stance", with ``soft_end_weight`` decided beside it): the
+        Rajagopal run in shoes (``benchmarks/grf_opensim.py --trial run --shoes``,
+        seeds 0-2) vertical GRF 123.9 -> 73.2 % body weight (correlation 0.42-0.48
+        -> 0.69-0.73); table 1, true key poses, seeds 0-2, CMU / jump / run 2.07 /
+        2.20 / 4.22 -> 2.10 / 1.99 / 4.01 cm.  A walker loses with it (the OpenSim
+        walk 7.2 -> 8.7 %, table 1's walk 2.95 -> 3.27 cm): there the force rate
+        shapes the forces.
     start : {"auto", "propagated", "linear"}
         Starting motion of the segment programs (``init.solve_with_start``):
         ``auto`` solves from the linear interpolation of the key poses and again,
@@ -174,7 +198,7 @@ class Settings:
         contact that hands the weight over (another contact holds on the far
         side: a heel strike, a heel or toe lifting) are soft: the point keeps
         its place on the floor plane but may be above the floor, and there it
-        may not push (the objective pays ``oracle.COMPL_WEIGHT`` x sole gap x
+        may not push (the objective pays ``soft_end_weight`` x sole gap x
         vertical force).  Marked contacts begin and end a frame or two off (the
         benchmarks' detected ones too: a heel 11-19 mm above the floor in the
         first frame of its contact on the OpenSim walk), and a point held on
@@ -188,6 +212,14 @@ class Settings:
         vertical GRF error 64.4 -> 47.5 % body weight (with the force rate 15:
         7.5 -> 3.7 %); a drag re-solve takes one IPOPT iteration more, paid for
         by threaded frame Jacobians (``framemodel.mapped``).
+    soft_end_weight : float or None
+        What a soft contact end pays per metre of sole gap per ``m g`` of the
+        point's vertical force (``contact_soft_ends_s``).  None (the default):
+        ``FLIGHT_SOFT_END_WEIGHT`` (3e4) for an actor that flies,
+        ``GROUNDED_SOFT_END_WEIGHT`` (1e3) for one that never does
+        (:meth:`for_flights`): it must outweigh what the flier's heavier
+        ``force_weight`` saves by splitting the load onto a point that lifts
+        (at 1e3 a heel 1.3 cm up pushed 6 % of the body weight).
     contact_roll_off_s : float
         How long (s) before its last frame a ground phase that ends on a held key
         pose holding its point more than ``ROLL_LIFT_M`` above its rest is soft
@@ -365,7 +397,7 @@ class Settings:
     image_weight: float = 1.0
     torque_weight: float = 30.0
     accel_weight: float = None
-    force_weight: float = 1e-3
+    force_weight: float = None
     prior_weight: float = 10.0
     out_of_plane_prior_weight: float = 100.0
     clavicle_prior_weight: float = 30.0
@@ -374,6 +406,7 @@ class Settings:
     force_rate_weight: float = None
     foot_force_rate_share: float = FOOT_FORCE_RATE_SHARE
     contact_soft_ends_s: float = SOFT_ENDS_S
+    soft_end_weight: float = None
     contact_roll_off_s: float = ROLL_S
     toe_roll_s: float = TOE_ROLL_S
     start: str = "auto"
@@ -442,18 +475,27 @@ class Settings:
         Returns
         -------
         Settings
-            ``force_rate_weight`` and ``accel_weight`` floats: as given, else
-            ``GROUNDED_FORCE_RATE`` and ``GROUNDED_ACCEL_WEIGHT`` when ``flights`` is
-            empty, 0 and ``ACCEL_WEIGHT`` when it is not (``ACCEL_WEIGHT`` too for an
-            actor that never flies but whose force rate is 0).
+            ``force_rate_weight``, ``accel_weight``, ``force_weight`` and
+            ``soft_end_weight`` floats: as given, else ``GROUNDED_FORCE_RATE``,
+            ``GROUNDED_ACCEL_WEIGHT``, ``GROUNDED_FORCE_WEIGHT`` and
+            ``GROUNDED_SOFT_END_WEIGHT`` when ``flights`` is empty, 0,
+            ``ACCEL_WEIGHT``, ``FLIGHT_FORCE_WEIGHT`` and ``FLIGHT_SOFT_END_WEIGHT``
+            when it is not (``ACCEL_WEIGHT`` too for an actor that never flies but
+            whose force rate is 0).
         """
-        rate, accel = self.force_rate_weight, self.accel_weight
+        rate, accel, force = self.force_rate_weight, self.accel_weight, self.force_weight
+        gap = self.soft_end_weight
         if rate is None:
             rate = 0.0 if flights else GROUNDED_FORCE_RATE
         if accel is None:
             # lighter only where the force rate smooths the centre of mass instead
             accel = GROUNDED_ACCEL_WEIGHT if not flights and rate > 0 else ACCEL_WEIGHT
-        return replace(self, force_rate_weight=float(rate), accel_weight=float(accel))
+        if force is None:
+            force = FLIGHT_FORCE_WEIGHT if flights else GROUNDED_FORCE_WEIGHT
+        if gap is None:
+            gap = FLIGHT_SOFT_END_WEIGHT if flights else GROUNDED_SOFT_END_WEIGHT
+        return replace(self, force_rate_weight=float(rate), accel_weight=float(accel),
+                       force_weight=float(force), soft_end_weight=float(gap))
 
     def validate(self):
         """Raise ValueError naming the first bad setting."""
@@ -463,7 +505,12 @@ class Settings:
                   ("accel_weight", self.accel_weight is None or (
                       isinstance(self.accel_weight, (int, float))
                       and 0 <= float(self.accel_weight) < float("inf"))),
-                  ("force_weight", self.force_weight >= 0),
+                  ("force_weight", self.force_weight is None or (
+                      isinstance(self.force_weight, (int, float))
+                      and 0 <= float(self.force_weight) < float("inf"))),
+                  ("soft_end_weight", self.soft_end_weight is None or (
+                      isinstance(self.soft_end_weight, (int, float))
+                      and 0 <= float(self.soft_end_weight) < float("inf"))),
                   ("prior_weight", self.prior_weight >= 0),
                   ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
                   ("clavicle_prior_weight", isinstance(self.clavicle_prior_weight, (int, float))
@@ -657,8 +704,8 @@ class ActorProblem:
         Runs of frames with no contact.
     settings : Settings
         Decided for this actor (``Settings.for_key_poses``, ``Settings.for_flights``):
-        ``key_poses`` is not ``auto``, ``force_rate_weight`` and ``accel_weight`` are
-        floats.
+        ``key_poses`` is not ``auto``; ``force_rate_weight``, ``accel_weight``,
+        ``force_weight`` and ``soft_end_weight`` are floats.
     warnings : list of str
     """
 

@@ -412,7 +412,10 @@ def test_flight_arc_out_of_reach_falls_back_to_pieces():
     """With its balls held on the floor to the last frame (``toe_roll_s`` 0) the procedural
     take-off cannot launch an arc through the true key pose in flight: the joined segment
     fails, its pieces are solved apart, the result says so and converges.  Rolling onto
-    its toes (the default) it can, and the flight is one segment."""
+    its toes (the default) it can, and the flight is one segment, with a walker's light
+    force weight: with a flier's (``problem.FLIGHT_FORCE_WEIGHT`` and its stiffer soft
+    ends) the joined arc stalls with 4.9 % of the body weight left at the root (measured),
+    and this take-off too is solved in pieces."""
     doc, capture, truth, kr = make_scene(keyframes=[1, 13, 21, 37])
     result, log = solve(capture, kr, max_iter=60, join_flights=True, toe_roll_s=0.0)
     a = result.actors[0]
@@ -421,7 +424,7 @@ def test_flight_arc_out_of_reach_falls_back_to_pieces():
     assert [s["frames"] for s in d["segments"]] == [[1, 13], [13, 21], [21, 37]]
     assert any("solved apart" in w for w in d["warnings"])
     assert np.allclose(a.dof_values[20], truth.q[20], atol=1e-9)
-    rolled, _ = solve(capture, kr, max_iter=60, join_flights=True)
+    rolled, _ = solve(capture, kr, max_iter=60, join_flights=True, force_weight=1e-3)
     d = rolled.actors[0].diagnostics
     assert rolled.actors[0].converged, d["message"]
     assert [s["frames"] for s in d["segments"]] == [[1, 13], [13, 37]]

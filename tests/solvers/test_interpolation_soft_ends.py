@@ -125,7 +125,6 @@ def test_a_soft_end_never_pushes_from_above_the_floor():
     against a smooth total force (measured: toe.L 27 mm up pushing 0.11 body weight)."""
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
-    from solvers.interpolation.oracle import COMPL_WEIGHT
     capture, truth, kr = scene()
     result = interpolate(capture, kr, Log(), pr.Settings(contact_soft_ends_s=SOFT, force_rate_weight=0.0))
     a = result.actors[0]
@@ -150,6 +149,6 @@ def test_a_soft_end_never_pushes_from_above_the_floor():
             assert gap > -2e-4
             # it pushes only on the floor (within 3 mm for a body weight, what a sole compresses;
             # the penalty's weight sets the tolerance)
-            assert gap * fz <= 3.0 / COMPL_WEIGHT, (f, point, gap, fz)
+            assert gap * fz <= 3.0 / orc.w_compl, (f, point, gap, fz)
             checked += 1
     assert checked > 0
