@@ -146,8 +146,14 @@ def resimulate(prob, solutions, horizon=10, substeps=2):
                 break
         else:
             i = k
-            X = forward_kinematics(q[0], prob.lengths)
+            # an open-loop run may end finite but too far off for the rotations (measured on
+            # the Rajagopal run's refit with the force rate 15): its drift is then infinite,
+            # not a numpy overflow warning in the user's log
+            with np.errstate(over="ignore", invalid="ignore"):
+                X = forward_kinematics(q[0], prob.lengths)
             Xs = forward_kinematics(sol.q[i], prob.lengths)
             drift = float(np.max(np.linalg.norm(X - Xs, axis=-1))) * 1000.0
+            if not np.isfinite(drift):
+                drift = float("inf")
         drifts.append(drift)
     return ResimulationReport(defects, drifts, horizon)

@@ -207,9 +207,12 @@ def velocity_pass(prob, solutions, physics, log, workers=None, dofs=None):
         jobs.append((i, (physics, None, solutions[i].x, ends, dict(WARM_IPOPT), weight)))
     final = _run(prob, jobs, max(1, min(int(workers), n)), log, " (continuity)")
     # a warm start that fails is tried once more from the same motion with IPOPT's own start
-    # (measured: the procedural jump of test_refit.py, its take-off segment, under bpy 4.2's
-    # numpy and scipy)
-    again = [(i, (physics, None, x, ends, None, weight)) for i, (_, _, x, ends, _, weight) in jobs
+    # and twice the iterations (measured: the procedural jump of test_refit.py, its take-off
+    # segment, under bpy 4.2's numpy and scipy: with a flier's force weight it stops at 150
+    # iterations from both starts, 2 % of the body weight short at the root; given 300 the
+    # second converges in 185)
+    retry = {"max_iter": 2 * int(prob.settings.max_iter)}
+    again = [(i, (physics, None, x, ends, dict(retry), weight)) for i, (_, _, x, ends, _, weight) in jobs
              if final[i].status not in ("converged", "cancelled")]
     if again:
         retried = _run(prob, again, max(1, min(int(workers), len(again))), log, " (continuity, again)")

@@ -136,6 +136,8 @@ def test_by_default_the_run_is_solved_again_continuous_in_velocity_and_carries_i
 
 
 @needs_run
+# its re-simulation runs far off open-loop: reported as an infinite drift, no numpy overflow
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_where_the_root_alone_does_not_carry_the_weight_every_velocity_is_held_next():
     """The same run with Smooth Forces (the force rate 15): the root's velocity held alone
     still leaves the forces short by more than the tolerance, so every dof's velocity is
