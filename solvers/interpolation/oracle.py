@@ -33,7 +33,7 @@ from scipy.linalg.blas import dsyrk as _syrk
 from .. import names
 from ..skeleton.definition import N_DOFS
 from . import framemodel
-from .problem import G, prior_weights
+from .problem import G, prior_weights, torque_weights
 
 __all__ = ["Oracle"]
 
@@ -145,6 +145,8 @@ class Oracle:
         self.uv = np.nan_to_num(seg.uv)                     # (n, 3, 18, 2)
         self.wobs = seg.w * (s.image_weight / s.noise_px ** 2)     # (n, 3, 18)
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
+        self.u_w = torque_weights(s)                        # (31,): the shoulders' factor
+        self.u_w_sqrt = np.sqrt(self.u_w)
         self.w_acc = s.accel_weight * layout.dt ** 4
         self.w_force = s.force_weight
         # a soft contact end pays this x (sole gap, m) x (the point's vertical force, m g).
@@ -907,7 +909,7 @@ class Oracle:
         Q = c["Q"]
         forces = x[lay.n_ctrl:lay.n_ctrl + lay.n_force]
         dx = x[lay.n_ctrl + lay.n_force:] - self.x_target0
-        return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2)) + self._compl_value(x, c)
+        return (c["img_f"] + self.w_torque * float(np.sum(c["u"] ** 2 * self.u_w)) + self._compl_value(x, c)
                 + self.w_acc * float(np.sum(Q[2] ** 2))
                 + float(np.sum(self.w_prior * (Q[0] - self.q_prior) ** 2))
                 + self.w_force * float(forces @ forces) + self.w_target * float(dx @ dx)
@@ -950,7 +952,7 @@ class Oracle:
         gz = np.zeros((n, 1, lay.nz))
         gz[:, 0, :N_D] = np.einsum("ti,tij->tj", c["img_g"].reshape(n, 36), c["J_proj"])
         if self.w_torque:
-            gz[:, 0, :] += 2.0 * self.w_torque * np.einsum("ti,tij->tj", c["u"], c["J_u"])
+            gz[:, 0, :] += 2.0 * self.w_torque * np.einsum("ti,tij->tj", c["u"] * self.u_w, c["J_u"])
         soft = len(self.compl_t) > 0
         if soft:
             gap, force = self._compl_parts(x, c)
@@ -1071,7 +1073,7 @@ class Oracle:
         """
         if self.w_torque:
             H = self._hess_buffer()
-            Ju = self._z_to_window(c["J_u"])
+            Ju = self._z_to_window(c["J_u"]) * self.u_w_sqrt[None, :, None]
             alpha = 2.0 * self.w_torque * lam_f
             for t in range(self.n):
                 # C-ordered H[t]'s upper triangle is the lower one of its Fortran view
@@ -1108,8 +1110,11 @@ class Oracle:
         Wc = lay.W_ctrl
         exact_torque = self.root_curvature in ("both", "torque")
         W = lay.win_x.shape[1]
+        if exact_torque and self.w_torque and np.any(self.u_w != 1.0):
+            # the compiled curvature weighs every torque alike
+            raise ValueError("root_curvature 'torque' and 'both' need settings.shoulder_torque_factor 1")
         if self.w_torque and not exact_torque:
-            Ju = self._z_to_window(c["J_u"])
+            Ju = self._z_to_window(c["J_u"]) * self.u_w_sqrt[None, :, None]
             Ju *= np.sqrt(2.0 * self.w_torque * lam_f)
             H = np.matmul(Ju.transpose(0, 2, 1), Ju)
         else:

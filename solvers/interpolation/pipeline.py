@@ -161,6 +161,10 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
     if settings.force_rate_weight is None and prob.settings.force_rate_weight > 0:
         log.info(f"actor {name!r} never leaves the ground: its contact forces are kept from jumping "
                  f"between frames, as a walker's do (force rate {prob.settings.force_rate_weight:g})")
+    if settings.shoulder_torque_factor is None and prob.settings.shoulder_torque_factor != 1.0:
+        log.info(f"actor {name!r} never leaves the ground: its arms swing from the shoulders as a "
+                 f"walker's do, with little torque (shoulder torque factor "
+                 f"{prob.settings.shoulder_torque_factor:g})")
     if settings.force_weight is None and prob.flights:
         log.info(f"actor {name!r} leaves the ground: its contact forces are spread over each stance "
                  f"rather than taken in one frame by a straight leg (force weight "
@@ -528,7 +532,8 @@ def _assemble(prob, solutions, report, key_actor, timings):
                           "contact_violation_m": float(sol.stats["contact_violation_m"]),
                           # decided per actor when not given (Settings.for_flights)
                           "force_rate_weight": float(s.force_rate_weight),
-                          "force_weight": float(s.force_weight)})
+                          "force_weight": float(s.force_weight),
+                          "shoulder_torque_factor": float(s.shoulder_torque_factor)})
         if "accel_weight" in sol.stats:   # loosened or relaxed: the weight it was solved with
             seg_diags[-1]["accel_weight"] = float(sol.stats["accel_weight"])
         if "loosened" in sol.stats:       # the try, kept or not

@@ -90,6 +90,12 @@ GROUNDED_FORCE_WEIGHT = 1e-3
 # light force weight, made table 1 with estimated key poses worse (the jump 8.97, 16.7 cm)
 FLIGHT_SOFT_END_WEIGHT = 3e4
 GROUNDED_SOFT_END_WEIGHT = 1e3
+# Settings.shoulder_torque_factor's default for an actor that never flies: its shoulders'
+# torques weighed on the arm's own scale, not the body's (docs/design/interpolation.md,
+# "Session 29: a walker's arms swing as pendulums"); 1 for one that flies
+GROUNDED_SHOULDER_TORQUE_FACTOR = 2000.0
+# the bones whose joint torques Settings.shoulder_torque_factor weighs
+SHOULDER_BONES = ("humerus",)
 
 
 @dataclass(frozen=True)
@@ -123,6 +129,20 @@ class Settings:
         shape the limbs (measured in
         session 6, rate 10: table 1's walk 5.74 -> 4.66 cm, the OpenSim walk's
         full trial 7.0 -> 6.5 % body weight, with held key poses 14.7 -> 7.7 %).
+    shoulder_torque_factor : float or None
+        Multiplies ``torque_weight`` on the shoulders' torques (``SHOULDER_BONES``).
+        ``torque_weight`` is in units of the whole body's ``m g`` x 1 m, where an
+        arm's own weight makes about 1/80 of it: the arms then swing at next to no
+        cost in torque, so where the images cannot tell an arm's depth (swinging
+        along the viewing rays) the pull to the key poses' interpolation decides, and
+        it holds the arm forward through a gait cycle that swings it back.  None (the
+        default): ``GROUNDED_SHOULDER_TORQUE_FACTOR`` (2000) for an actor that never
+        flies, whose arms swing largely as pendulums, 1 for one that flies, whose
+        arms pump (:meth:`for_flights`).  Measured (docs/design/interpolation.md,
+        "Session 29: a walker's arms swing as pendulums"; table 1's walk with true
+        key poses, noise seeds 0-9): 3.10 -> 2.41 cm (the wrists 7.0 / 5.3 -> 2.5 /
+        2.7 cm); on the actors that fly (a ``/tmp`` switch) at 300 CMU / jump / run
+        2.10 / 1.99 / 4.01 -> 2.13 / 2.19 / 4.30, at 3000 2.37 / 2.53 / 6.83.
     force_weight : float or None
         Weight on the squared contact forces (their friction-basis coefficients,
         units of ``m g``).  None (the default): ``FLIGHT_FORCE_WEIGHT`` (30) for an
@@ -407,6 +427,7 @@ class Settings:
     foot_force_rate_share: float = FOOT_FORCE_RATE_SHARE
     contact_soft_ends_s: float = SOFT_ENDS_S
     soft_end_weight: float = None
+    shoulder_torque_factor: float = None
     contact_roll_off_s: float = ROLL_S
     toe_roll_s: float = TOE_ROLL_S
     start: str = "auto"
@@ -475,16 +496,17 @@ class Settings:
         Returns
         -------
         Settings
-            ``force_rate_weight``, ``accel_weight``, ``force_weight`` and
-            ``soft_end_weight`` floats: as given, else ``GROUNDED_FORCE_RATE``,
-            ``GROUNDED_ACCEL_WEIGHT``, ``GROUNDED_FORCE_WEIGHT`` and
-            ``GROUNDED_SOFT_END_WEIGHT`` when ``flights`` is empty, 0,
-            ``ACCEL_WEIGHT``, ``FLIGHT_FORCE_WEIGHT`` and ``FLIGHT_SOFT_END_WEIGHT``
+            ``force_rate_weight``, ``accel_weight``, ``force_weight``,
+            ``soft_end_weight`` and ``shoulder_torque_factor`` floats: as given,
+            else ``GROUNDED_FORCE_RATE``, ``GROUNDED_ACCEL_WEIGHT``,
+            ``GROUNDED_FORCE_WEIGHT``, ``GROUNDED_SOFT_END_WEIGHT`` and
+            ``GROUNDED_SHOULDER_TORQUE_FACTOR`` when ``flights`` is empty, 0,
+            ``ACCEL_WEIGHT``, ``FLIGHT_FORCE_WEIGHT``, ``FLIGHT_SOFT_END_WEIGHT`` and 1
             when it is not (``ACCEL_WEIGHT`` too for an actor that never flies but
             whose force rate is 0).
         """
         rate, accel, force = self.force_rate_weight, self.accel_weight, self.force_weight
-        gap = self.soft_end_weight
+        gap, shoulder = self.soft_end_weight, self.shoulder_torque_factor
         if rate is None:
             rate = 0.0 if flights else GROUNDED_FORCE_RATE
         if accel is None:
@@ -494,8 +516,11 @@ class Settings:
             force = FLIGHT_FORCE_WEIGHT if flights else GROUNDED_FORCE_WEIGHT
         if gap is None:
             gap = FLIGHT_SOFT_END_WEIGHT if flights else GROUNDED_SOFT_END_WEIGHT
+        if shoulder is None:
+            shoulder = 1.0 if flights else GROUNDED_SHOULDER_TORQUE_FACTOR
         return replace(self, force_rate_weight=float(rate), accel_weight=float(accel),
-                       force_weight=float(force), soft_end_weight=float(gap))
+                       force_weight=float(force), soft_end_weight=float(gap),
+                       shoulder_torque_factor=float(shoulder))
 
     def validate(self):
         """Raise ValueError naming the first bad setting."""
@@ -508,6 +533,9 @@ class Settings:
                   ("force_weight", self.force_weight is None or (
                       isinstance(self.force_weight, (int, float))
                       and 0 <= float(self.force_weight) < float("inf"))),
+                  ("shoulder_torque_factor", self.shoulder_torque_factor is None or (
+                      isinstance(self.shoulder_torque_factor, (int, float))
+                      and 0 <= float(self.shoulder_torque_factor) < float("inf"))),
                   ("soft_end_weight", self.soft_end_weight is None or (
                       isinstance(self.soft_end_weight, (int, float))
                       and 0 <= float(self.soft_end_weight) < float("inf"))),
@@ -705,7 +733,8 @@ class ActorProblem:
     settings : Settings
         Decided for this actor (``Settings.for_key_poses``, ``Settings.for_flights``):
         ``key_poses`` is not ``auto``; ``force_rate_weight``, ``accel_weight``,
-        ``force_weight`` and ``soft_end_weight`` are floats.
+        ``force_weight``, ``soft_end_weight`` and ``shoulder_torque_factor`` are
+        floats.
     warnings : list of str
     """
 
@@ -1405,6 +1434,15 @@ def prior_weights(settings):
     if settings.swing_prior_weight is not None:
         w[swing_dofs()] = float(settings.swing_prior_weight)
     return w
+
+
+def torque_weights(settings):
+    """Factor (31,) on ``torque_weight`` of each actuated dof's torque (``DOF_NAMES[6:]``).
+
+    1 but on the shoulders (``SHOULDER_BONES``): ``shoulder_torque_factor`` (None: 1).
+    """
+    factor = 1.0 if settings.shoulder_torque_factor is None else float(settings.shoulder_torque_factor)
+    return np.array([factor if d.split(".")[0] in SHOULDER_BONES else 1.0 for d in DOF_NAMES[6:]])
 
 
 def firm_settings(settings):

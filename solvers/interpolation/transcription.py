@@ -17,6 +17,7 @@ controls).
 
 Objective: robust reprojection (``Settings.robust``) of every weighted
 observation in units of the pixel noise + ``torque_weight`` sum |u / (m g 1 m)|^2
+(the shoulders' x ``shoulder_torque_factor``)
 + ``accel_weight`` sum |qdd dt^2|^2 + ``prior_weight`` sum |q - q_linear|^2 (with
 ``out_of_plane_prior_weight`` on the abductions, twists, bends and toe-outs,
 ``clavicle_prior_weight`` on the clavicles) +

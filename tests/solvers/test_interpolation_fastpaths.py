@@ -143,13 +143,13 @@ def test_window_maps_equal_the_spline_basis():
     assert np.allclose(orc._q_to_window(Jz[:, :, :37]), want_q, rtol=0, atol=1e-12)
 
 
-def _oracle_at_start(segment=1):
+def _oracle_at_start(segment=1, **settings):
     from solvers.interpolation.layout import Layout, initial_guess
     from solvers.interpolation.oracle import Oracle
     from solvers.interpolation.transcription import initial_forces
     from test_interpolation import make_scene  # tests/solvers is on sys.path
     _, capture, _, kr = make_scene(keyframes=5)
-    prob = pr.build_problem(capture, kr, "athlete")
+    prob = pr.build_problem(capture, kr, "athlete", pr.Settings(**settings))
     seg = prob.segment(segment)
     lay = Layout(seg, prob.dt, prob.settings)
     orc = Oracle(prob, seg, lay)
@@ -163,7 +163,7 @@ def _whole_window_hessian(orc, x, lam_f, lam_g):
     from solvers.interpolation.oracle import CONTACT_SCALE
     c = orc.evaluate(x, True)
     n, Wc = orc.n, orc.lay.W_ctrl
-    Ju = orc._z_to_window(c["J_u"])
+    Ju = orc._z_to_window(c["J_u"] * np.sqrt(orc.u_w)[None, :, None])
     Ju *= np.sqrt(2.0 * orc.w_torque * lam_f)
     H = np.matmul(Ju.transpose(0, 2, 1), Ju)
     Jp = orc._q_to_window(c["J_proj"])
@@ -184,12 +184,15 @@ def _whole_window_hessian(orc, x, lam_f, lam_g):
     return data
 
 
-@pytest.mark.parametrize("curvature", ["none", "image", "image+contact"])
-def test_hessian_pattern_sums_equal_the_whole_window_sums(curvature):
+@pytest.mark.parametrize("curvature, shoulders", [("none", None), ("image", None), ("image+contact", None),
+                                                 ("none", 2000.0)])
+def test_hessian_pattern_sums_equal_the_whole_window_sums(curvature, shoulders):
     """Summed at the pattern's entries only (the torque term by syrk, the image term
     and the curvature in q), in a reused buffer, the Hessian is the whole-window sum to
-    rounding (twice: the buffer holds the previous call's)."""
-    orc, x = _oracle_at_start()
+    rounding (twice: the buffer holds the previous call's); with the shoulders' torques
+    weighed apart too (``shoulder_torque_factor``)."""
+    orc, x = _oracle_at_start(shoulder_torque_factor=shoulders)
+    assert (np.ptp(orc.u_w) > 0) == (shoulders is not None)
     orc.image_curvature = curvature != "none"
     orc.contact_curvature = curvature == "image+contact"
     lam_g = np.random.default_rng(2).normal(size=orc.ng)
