@@ -162,7 +162,7 @@ def interpolate_actor(capture, keyframe_result, name, log, settings=None, physic
         log.info(f"actor {name!r} never leaves the ground: its contact forces are kept from jumping "
                  f"between frames, as a walker's do (force rate {prob.settings.force_rate_weight:g})")
     if settings.shoulder_torque_factor is None and prob.settings.shoulder_torque_factor != 1.0:
-        log.info(f"actor {name!r} never leaves the ground: its arms swing from the shoulders as a "
+        log.info(f"actor {name!r} stays on the ground: its arms swing from the shoulders as a "
                  f"walker's do, with little torque (shoulder torque factor "
                  f"{prob.settings.shoulder_torque_factor:g})")
     if settings.force_weight is None and prob.flights:

@@ -210,7 +210,9 @@ def test_stall_option_is_validated():
 @pytest.mark.skipif(not (Path(os.environ.get("VIDEOMOCAP_EVALDATA") or ROOT.parent / "shared" / "evaldata")
                          / "deepmimic" / "humanoid3d_walk.txt").is_file(), reason="evaluation data absent")
 def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
-    """The DeepMimic walk of table 1, noise seed 1: from the linear start IPOPT cycles near
+    """The DeepMimic walk of table 1, noise seed 1, its shoulders' torques at the body's scale
+    (``shoulder_torque_factor`` 1, a walker's default before session 29; by default it now
+    converges from the linear start): from the linear start IPOPT cycles near
     feasibility to its iteration cap; the segment is solved again from the images' start
     and kept.  (Seed 3 with the total's force rate alone cycled far from feasibility and
     was stopped by the stall rule at 45 iterations, until session 27's toe tip; seed 1
@@ -222,7 +224,7 @@ def test_a_cycling_solve_is_stopped_and_solved_again_from_the_images_start():
     from solvers.log import Log
     bench = _benchmark()
     capture, truth, kr = bench.scene(bench.load("walk", quick=True), seed=1)
-    res = interpolate(capture, kr, Log(), Settings())
+    res = interpolate(capture, kr, Log(), Settings(shoulder_torque_factor=1.0))
     d = res.actors[0].diagnostics
     start = d["segments"][0]["start"]
     assert d["status"] == "converged"
