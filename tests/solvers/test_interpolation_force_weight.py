@@ -1,7 +1,8 @@
 """The force weight's default (``Settings.force_weight = None``): decided per actor,
 heavy for one that flies (its stance forces spread instead of one-frame spikes), light
 for one that never does; with it the soft contact ends' gap weight
-(``Settings.soft_end_weight = None``).
+(``Settings.soft_end_weight = None``).  The shoulders' factor is decided beside them
+(``test_interpolation_shoulder_torque.py``); its announcement and record are tested here.
 
 The Rajagopal run's case needs the evaluation data (``VIDEOMOCAP_EVALDATA`` or
 ``../shared/evaldata``) and is skipped without it.
@@ -50,19 +51,23 @@ def test_settings_accept_none_and_refuse_a_bad_force_or_gap_weight():
             Settings(soft_end_weight=bad).validate()
 
 
-def test_a_jump_says_its_forces_are_spread_and_its_segments_record_the_weight():
+@pytest.mark.parametrize("motion, said, field, constant", [
+    ("jump", "forces are spread over each stance", "force_weight", "FLIGHT_FORCE_WEIGHT"),
+    ("walk", "arms swing from the shoulders", "shoulder_torque_factor", "GROUNDED_SHOULDER_TORQUE_FACTOR")])
+def test_a_weight_decided_per_actor_is_announced_and_recorded_per_segment(motion, said, field, constant):
     from solvers.interpolation import problem as pr
     from solvers.interpolation.pipeline import interpolate
-    _, capture, truth, kr = make_scene("jump", keyframes=3)
+    _, capture, truth, kr = make_scene(motion, keyframes=3)
+    value = getattr(pr, constant)
     log = Log()
     a = interpolate(capture, kr, log, pr.Settings()).actors[0]
     assert a.converged, a.diagnostics["message"]
-    assert any("forces are spread over each stance" in t for _, t in log.messages)
-    assert {s["force_weight"] for s in a.diagnostics["segments"]} == {pr.FLIGHT_FORCE_WEIGHT}
+    assert any(said in t for _, t in log.messages)
+    assert {s[field] for s in a.diagnostics["segments"]} == {value}
     # asked for, it is not announced
     asked = Log()
-    interpolate(capture, kr, asked, pr.Settings(force_weight=pr.FLIGHT_FORCE_WEIGHT))
-    assert not any("forces are spread" in t for _, t in asked.messages)
+    interpolate(capture, kr, asked, pr.Settings(**{field: value}))
+    assert not any(said in t for _, t in asked.messages)
 
 
 needs_run = pytest.mark.skipif(not (EVALDATA / "opensim" / "rajagopal_run").is_dir(),

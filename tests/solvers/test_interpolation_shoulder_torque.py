@@ -79,18 +79,6 @@ def test_the_factor_weighs_the_shoulders_torques_in_the_objective_and_its_gradie
         assert fd == pytest.approx(grad[i], rel=1e-5, abs=1e-5)
 
 
-def test_a_walk_says_its_arms_swing_and_its_segments_record_the_factor():
-    from solvers.interpolation import problem as pr
-    from solvers.interpolation.pipeline import interpolate
-    _, capture, truth, kr = make_scene("walk", keyframes=3)
-    log = Log()
-    a = interpolate(capture, kr, log, pr.Settings()).actors[0]
-    assert a.converged, a.diagnostics["message"]
-    assert any("arms swing from the shoulders" in t for _, t in log.messages)
-    assert {s["shoulder_torque_factor"] for s in a.diagnostics["segments"]} == {
-        pr.GROUNDED_SHOULDER_TORQUE_FACTOR}
-
-
 needs_walk = pytest.mark.skipif(not (EVALDATA / "deepmimic" / "humanoid3d_walk.txt").is_file(),
                                 reason="needs ../shared/evaldata (the DeepMimic walk)")
 
