@@ -98,6 +98,13 @@ GROUNDED_SHOULDER_TORQUE_FACTOR = 2000.0
 SHOULDER_BONES = ("humerus",)
 
 
+def _finite_nonneg(value, none_ok=False):
+    """Whether a setting is a finite number >= 0 (or None where ``none_ok``)."""
+    if value is None:
+        return none_ok
+    return isinstance(value, (int, float)) and 0 <= float(value) < float("inf")
+
+
 @dataclass(frozen=True)
 class Settings:
     """Weights and options of the interpolation.
@@ -527,40 +534,22 @@ class Settings:
         checks = [("mu", self.mu > 0), ("robust_scale_px", self.robust_scale_px > 0),
                   ("noise_px", self.noise_px > 0), ("image_weight", self.image_weight >= 0),
                   ("torque_weight", self.torque_weight >= 0),
-                  ("accel_weight", self.accel_weight is None or (
-                      isinstance(self.accel_weight, (int, float))
-                      and 0 <= float(self.accel_weight) < float("inf"))),
-                  ("force_weight", self.force_weight is None or (
-                      isinstance(self.force_weight, (int, float))
-                      and 0 <= float(self.force_weight) < float("inf"))),
-                  ("shoulder_torque_factor", self.shoulder_torque_factor is None or (
-                      isinstance(self.shoulder_torque_factor, (int, float))
-                      and 0 <= float(self.shoulder_torque_factor) < float("inf"))),
-                  ("soft_end_weight", self.soft_end_weight is None or (
-                      isinstance(self.soft_end_weight, (int, float))
-                      and 0 <= float(self.soft_end_weight) < float("inf"))),
+                  ("accel_weight", _finite_nonneg(self.accel_weight, none_ok=True)),
+                  ("force_weight", _finite_nonneg(self.force_weight, none_ok=True)),
+                  ("shoulder_torque_factor", _finite_nonneg(self.shoulder_torque_factor, none_ok=True)),
+                  ("soft_end_weight", _finite_nonneg(self.soft_end_weight, none_ok=True)),
                   ("prior_weight", self.prior_weight >= 0),
                   ("out_of_plane_prior_weight", self.out_of_plane_prior_weight >= 0),
-                  ("clavicle_prior_weight", isinstance(self.clavicle_prior_weight, (int, float))
-                   and 0 <= float(self.clavicle_prior_weight) < float("inf")),
+                  ("clavicle_prior_weight", _finite_nonneg(self.clavicle_prior_weight)),
                   ("relaxed_accel_factor", isinstance(self.relaxed_accel_factor, (int, float))
                    and 0 < float(self.relaxed_accel_factor) <= 1),
-                  ("swing_prior_weight", self.swing_prior_weight is None or (
-                      isinstance(self.swing_prior_weight, (int, float))
-                      and 0 <= float(self.swing_prior_weight) < float("inf"))),
-                  ("foot_force_rate_share", isinstance(self.foot_force_rate_share, (int, float))
-                   and 0 <= float(self.foot_force_rate_share) < float("inf")),
-                  ("force_rate_weight", self.force_rate_weight is None or (
-                      isinstance(self.force_rate_weight, (int, float))
-                      and 0 <= float(self.force_rate_weight) < float("inf"))),
+                  ("swing_prior_weight", _finite_nonneg(self.swing_prior_weight, none_ok=True)),
+                  ("foot_force_rate_share", _finite_nonneg(self.foot_force_rate_share)),
+                  ("force_rate_weight", _finite_nonneg(self.force_rate_weight, none_ok=True)),
                   ("loosen_px_factor", self.loosen_px_factor >= 0),
-                  ("contact_soft_ends_s", self.contact_soft_ends_s is None or (
-                      isinstance(self.contact_soft_ends_s, (int, float))
-                      and 0 <= float(self.contact_soft_ends_s) < float("inf"))),
-                  ("contact_roll_off_s", isinstance(self.contact_roll_off_s, (int, float))
-                   and 0 <= float(self.contact_roll_off_s) < float("inf")),
-                  ("toe_roll_s", isinstance(self.toe_roll_s, (int, float))
-                   and 0 <= float(self.toe_roll_s) < float("inf")),
+                  ("contact_soft_ends_s", _finite_nonneg(self.contact_soft_ends_s, none_ok=True)),
+                  ("contact_roll_off_s", _finite_nonneg(self.contact_roll_off_s)),
+                  ("toe_roll_s", _finite_nonneg(self.toe_roll_s)),
                   ("fine_frames_per_control", self.fine_frames_per_control > 0),
                   ("coarse_frames_per_control", self.coarse_frames_per_control > 0),
                   ("max_iter", self.max_iter >= 1), ("tol", self.tol > 0),
