@@ -96,6 +96,8 @@ GROUNDED_SOFT_END_WEIGHT = 1e3
 GROUNDED_SHOULDER_TORQUE_FACTOR = 2000.0
 # the bones whose joint torques Settings.shoulder_torque_factor weighs
 SHOULDER_BONES = ("humerus",)
+# a fixed contact on one of these points loads the arm: its shoulder torques carry the body
+ARM_POINTS = ("shoulder.L", "elbow.L", "wrist.L", "shoulder.R", "elbow.R", "wrist.R")
 
 
 def _finite_nonneg(value, none_ok=False):
@@ -145,7 +147,8 @@ class Settings:
         it holds the arm forward through a gait cycle that swings it back.  None (the
         default): ``GROUNDED_SHOULDER_TORQUE_FACTOR`` (2000) for an actor that never
         flies, whose arms swing largely as pendulums, 1 for one that flies, whose
-        arms pump (:meth:`for_flights`).  Measured (docs/design/interpolation.md,
+        arms pump, or whose arm holds a fixed contact (a hand on a bar or a wall:
+        there the shoulder carries the body) (:meth:`for_flights`).  Measured (docs/design/interpolation.md,
         "Session 29: a walker's arms swing as pendulums"; table 1's walk with true
         key poses, noise seeds 0-9): 3.10 -> 2.41 cm (the wrists 7.0 / 5.3 -> 2.5 /
         2.7 cm); on the actors that fly (a ``/tmp`` switch) at 300 CMU / jump / run
@@ -492,13 +495,16 @@ class Settings:
             out = replace(out, key_poses="hard" if key_pose_sigma is None else "refit")
         return out
 
-    def for_flights(self, flights):
+    def for_flights(self, flights, arm_supports=False):
         """These settings with the defaults that depend on an actor's flights decided.
 
         Parameters
         ----------
         flights : list of (int, int)
             The actor's airborne frame ranges (``_flights``).
+        arm_supports : bool
+            Whether a fixed contact holds a point of an arm (``ARM_POINTS``): the
+            shoulders' torque factor is then 1, as for an actor that flies.
 
         Returns
         -------
@@ -510,7 +516,7 @@ class Settings:
             ``GROUNDED_SHOULDER_TORQUE_FACTOR`` when ``flights`` is empty, 0,
             ``ACCEL_WEIGHT``, ``FLIGHT_FORCE_WEIGHT``, ``FLIGHT_SOFT_END_WEIGHT`` and 1
             when it is not (``ACCEL_WEIGHT`` too for an actor that never flies but
-            whose force rate is 0).
+            whose force rate is 0; the shoulders' 1 too with ``arm_supports``).
         """
         rate, accel, force = self.force_rate_weight, self.accel_weight, self.force_weight
         gap, shoulder = self.soft_end_weight, self.shoulder_torque_factor
@@ -524,7 +530,7 @@ class Settings:
         if gap is None:
             gap = FLIGHT_SOFT_END_WEIGHT if flights else GROUNDED_SOFT_END_WEIGHT
         if shoulder is None:
-            shoulder = 1.0 if flights else GROUNDED_SHOULDER_TORQUE_FACTOR
+            shoulder = 1.0 if flights or arm_supports else GROUNDED_SHOULDER_TORQUE_FACTOR
         return replace(self, force_rate_weight=float(rate), accel_weight=float(accel),
                        force_weight=float(force), soft_end_weight=float(gap),
                        shoulder_torque_factor=float(shoulder))
@@ -1354,7 +1360,7 @@ def build_problem(capture, keyframe_result, actor_name, settings=None, params=No
     warnings = []
     ground, fixed, distance, rest = _contacts(actor, frames, key_frames, key_q, lengths, sole, settings, warnings)
     flights = _flights(frames, ground, fixed, fps, settings)
-    settings = settings.for_flights(flights)
+    settings = settings.for_flights(flights, arm_supports=any(ph.point in ARM_POINTS for ph in fixed))
     return ActorProblem(actor_name, frames, fps, mass, lengths, np.asarray(params, float), sole,
                         key_frames, key_q, cam_R, cam_t, cam_f, cam_c, uv, w, ground, fixed,
                         distance, flights, settings, warnings, rest_heights=rest,

@@ -41,6 +41,24 @@ def test_the_shoulders_torques_weigh_more_for_an_actor_that_never_flies(motion, 
     assert np.all(w[shoulders] == factor) and np.all(np.delete(w, shoulders) == 1.0)
 
 
+@pytest.mark.parametrize("point, factor", [("wrist.R", 1.0), ("elbow.L", 1.0),
+                                           ("toe.L", "GROUNDED_SHOULDER_TORQUE_FACTOR")])
+def test_an_arm_holding_a_support_keeps_the_bodys_torque_scale(point, factor):
+    """A fixed contact on an arm (a hand on a bar): the shoulder carries the body there, so
+    its torques are not weighed as a free arm's."""
+    import copy
+    from solvers.formats import parse_capture
+    from solvers.interpolation import problem as pr
+    from solvers.interpolation.reference import keyframe_result_from_truth
+    doc, _, truth, _ = make_scene("walk", keyframes=3)
+    doc = copy.deepcopy(doc)
+    doc["actors"][0]["contacts"].append({"kind": "fixed", "point": point, "start": 3, "end": 8})
+    capture = parse_capture(doc)
+    prob = pr.build_problem(capture, keyframe_result_from_truth(capture, truth), "athlete")
+    assert not prob.flights
+    assert prob.settings.shoulder_torque_factor == (getattr(pr, factor) if isinstance(factor, str) else factor)
+
+
 def test_settings_refuse_a_bad_shoulder_factor():
     from solvers.interpolation.problem import Settings
     Settings(shoulder_torque_factor=None).validate()
