@@ -77,8 +77,11 @@ FOOT_FORCE_RATE_SHARE = 0.1
 # standing; docs/design/interpolation.md, "The force rate for grounded motion")
 GROUNDED_FORCE_RATE = 10.0
 # Settings.accel_weight's default for an actor that flies, and for one that never does
-# (whose centre of mass the force rate already smooths; same note)
-ACCEL_WEIGHT = 3000.0
+# (whose centre of mass the force rate already smooths; same note).  The flier's was 3000
+# until its forces spread over the stance (FLIGHT_FORCE_WEIGHT); then 1000 was better on
+# table 1's fliers and the Rajagopal run (docs/design/interpolation.md, "Session 29: a
+# lighter acceleration weight for fliers")
+ACCEL_WEIGHT = 1000.0
 GROUNDED_ACCEL_WEIGHT = 100.0
 # Settings.force_weight's default for an actor that flies, and for one that never does
 # (docs/design/interpolation.md, "Session 28: a flying actor's forces spread over its stance")

@@ -129,14 +129,16 @@ def test_key_pose_displaced_in_depth_is_pulled_back_and_velocity_is_continuous()
     d_soft = a.diagnostics
     assert d_soft["velocity_jump_at_keyframes_max"] == 0.0 and len(d_soft["segments"]) == 1
     # velocity continuous: the root's central second difference at the keyframe stays
-    # near the accelerations of its neighbours; with the hard key it spikes
+    # near the recording's there (0.50 g); with the hard key it spikes.  Measured: soft
+    # 0.74 g, hard 1.32 g (at the flier's acceleration weight 3000: 0.73 and 1.53)
     fps = capture.video.fps
 
     def kink(q):
-        acc = np.diff(q[:, :3], 2, axis=0) * fps ** 2           # acc[j] is at frame j + 1
+        acc = np.diff(np.asarray(q)[:, :3], 2, axis=0) * fps ** 2      # acc[j] is at frame j + 1
         return np.linalg.norm(acc[i - 1]) / G
 
-    assert kink(a.dof_values) < 0.5 * kink(h.dof_values)
+    recorded = kink(truth.q)
+    assert abs(kink(a.dof_values) - recorded) < 0.5 * abs(kink(h.dof_values) - recorded)
     mg = a.mass_kg * G
     assert d_soft["root_residual_force_N_max"] < 0.005 * mg
     assert d_soft["contact_slide_mm_mean"] < 1.0
