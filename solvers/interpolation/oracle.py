@@ -146,7 +146,8 @@ class Oracle:
         self.wobs = seg.w * (s.image_weight / s.noise_px ** 2)     # (n, 3, 18)
         self.w_torque = (s.torque_weight if physics else 0.0) / self.mg ** 2
         self.u_w = torque_weights(s)                        # (31,): the shoulders' factor
-        self.u_w_sqrt = np.sqrt(self.u_w)
+        # None where every torque weighs alike (a flier): the Hessian skips the scaling
+        self.u_w_sqrt = np.sqrt(self.u_w) if np.any(self.u_w != 1.0) else None
         self.w_acc = s.accel_weight * layout.dt ** 4
         self.w_force = s.force_weight
         # a soft contact end pays this x (sole gap, m) x (the point's vertical force, m g).
@@ -168,6 +169,9 @@ class Oracle:
         self._jc = None
         self._H = None
         self.root_curvature = root_curvature
+        if root_curvature in ("both", "torque") and self.w_torque and self.u_w_sqrt is not None:
+            # the compiled curvature weighs every torque alike
+            raise ValueError("root_curvature 'torque' and 'both' need settings.shoulder_torque_factor 1")
         self.rolling = self._rolling_frames()
         self.toe_roll = self._toe_roll_frames()
         self._contact_rows()
@@ -1073,7 +1077,7 @@ class Oracle:
         """
         if self.w_torque:
             H = self._hess_buffer()
-            Ju = self._z_to_window(c["J_u"]) * self.u_w_sqrt[None, :, None]
+            Ju = self._torque_window(c)
             alpha = 2.0 * self.w_torque * lam_f
             for t in range(self.n):
                 # C-ordered H[t]'s upper triangle is the lower one of its Fortran view
@@ -1110,11 +1114,8 @@ class Oracle:
         Wc = lay.W_ctrl
         exact_torque = self.root_curvature in ("both", "torque")
         W = lay.win_x.shape[1]
-        if exact_torque and self.w_torque and np.any(self.u_w != 1.0):
-            # the compiled curvature weighs every torque alike
-            raise ValueError("root_curvature 'torque' and 'both' need settings.shoulder_torque_factor 1")
         if self.w_torque and not exact_torque:
-            Ju = self._z_to_window(c["J_u"]) * self.u_w_sqrt[None, :, None]
+            Ju = self._torque_window(c)
             Ju *= np.sqrt(2.0 * self.w_torque * lam_f)
             H = np.matmul(Ju.transpose(0, 2, 1), Ju)
         else:
@@ -1131,6 +1132,13 @@ class Oracle:
         Hz = np.asarray(Hr.map(n)(c["Z"], *self.consts, self.cam, lr, lam_f * self.w_torque))
         H += self._zz_to_window(Hz.reshape(lay.nz, n, lay.nz).transpose(1, 0, 2))
         return H.reshape(-1).take(self.h_flat)
+
+    def _torque_window(self, c):
+        """The torques' Jacobian on the window (n, 31, W), each row x its weight's root."""
+        Ju = self._z_to_window(c["J_u"])
+        if self.u_w_sqrt is not None:
+            Ju *= self.u_w_sqrt[None, :, None]
+        return Ju
 
     def _hess_buffer(self):
         """The per-frame window Hessians (n, W, W) of the torque term, reused."""
