@@ -344,6 +344,8 @@ def print_moment_table(rows, key="moments"):
               "(r, RMSE N m, RMSE N m/kg; left / right)")
     else:
         hz = {motion.meta.get("id_lowpass_hz") for _, motion, _, _ in rows} - {None}
+        if not hz:      # no trial with OpenSim's inverse dynamics (the run): table 2b said so
+            return
         print(f"\nTable 2c - the same, each moment low-passed at {', '.join(f'{h:g}' for h in sorted(hz))} Hz "
               "first, as the reference's inverse dynamics filters its coordinates")
     head = (f"{'trial':6} {'method':42} {'joint':6} | {'r L':>5} {'r R':>5} | {'N m L':>6} {'N m R':>6} | "
