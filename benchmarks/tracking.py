@@ -52,6 +52,7 @@ reported observation more than 15 px wrong.
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -72,6 +73,7 @@ from solvers.formats import load_capture, write_json_atomic  # noqa: E402
 from solvers.log import Log  # noqa: E402
 from solvers.tracking.features import quantize  # noqa: E402
 from solvers.tracking.model import build_model, region_sizes  # noqa: E402
+from solvers.tracking.occlusion import ConfidenceOptions  # noqa: E402
 from solvers.tracking.pipeline import track_capture  # noqa: E402
 from solvers.tracking.segment import TrackOptions, one_thread, track_segment  # noqa: E402
 
@@ -109,7 +111,15 @@ def make_clip(label, source, first, n, azimuth, seed, folder):
     motion = motion.subclip(first, last)
     camera = scenes.static_camera(motion, WIDTH, HEIGHT, azimuth_deg=azimuth)
     out = Path(folder) / label.replace(" ", "_")
-    sc = scenes.make_scene(motion, camera, noise_px=0.0, out_dir=out, track_points=JOINTS, seed=seed)
+    keyframes = None
+    if KEY_EVERY:
+        keyframes = list(range(motion.frame_start, motion.frame_end + 1, KEY_EVERY))
+        if motion.frame_end - keyframes[-1] >= 2:
+            keyframes.append(motion.frame_end)
+        else:       # the tracker needs a frame between keyframes: the last segment one longer
+            keyframes[-1] = motion.frame_end
+    sc = scenes.make_scene(motion, camera, noise_px=0.0, out_dir=out, track_points=JOINTS, seed=seed,
+                           keyframes=keyframes)
     return sc.capture_path, sc.ground_truth, read_video(sc.video_path)
 
 
@@ -199,13 +209,16 @@ def linear(truth, keyframes, idx):
 
 
 OPTIONS = TrackOptions()
+CONFIDENCE = ConfidenceOptions()
+KEY_EVERY = None        # keyframes every N frames (--every); None: the capture generator's default
+TRACKERS = ("ours", "csrt", "linear")
 
 
 def ours(capture_path):
     """Run the stage; (F, J, 2) positions with NaN where not reported, wall time."""
     capture = load_capture(str(capture_path))
     t0 = time.perf_counter()
-    out = track_capture(capture, Log(), options=OPTIONS)
+    out = track_capture(capture, Log(), options=OPTIONS, confidence=CONFIDENCE)
     elapsed = time.perf_counter() - t0
     actor = out.actors[0]
     first = actor.keyframes[0]
@@ -249,7 +262,7 @@ def row(name, errs, lost, vis_errs, vis_lost, seconds, segs):
 
 
 def accuracy(folder, clips, occluded, seed_offset=0):
-    results = {name: ([], [], [], [], 0.0) for name in ("ours", "csrt", "linear")}
+    results = {name: ([], [], [], [], 0.0) for name in TRACKERS}
     idx = [names.POINT_INDEX[p] for p in JOINTS]
     n_segments = 0
     for label, source, first, n, az, seed in clips:
@@ -269,9 +282,10 @@ def accuracy(folder, clips, occluded, seed_offset=0):
         per = {}
         est, secs = ours(capture_path)
         per["ours"] = (est, secs)
-        t0 = time.perf_counter()
-        est = csrt(frames, truth, keyframes, idx, disc_box(truth, keyframes, idx))
-        per["csrt"] = (est, time.perf_counter() - t0)
+        if "csrt" in TRACKERS:
+            t0 = time.perf_counter()
+            est = csrt(frames, truth, keyframes, idx, disc_box(truth, keyframes, idx))
+            per["csrt"] = (est, time.perf_counter() - t0)
         t0 = time.perf_counter()
         est = linear(truth, keyframes, idx)
         per["linear"] = (est, time.perf_counter() - t0)
@@ -330,10 +344,34 @@ def main(argv=None):
     parser.add_argument("--occlusion-seed", type=int, default=0, metavar="OFFSET",
                         help="add OFFSET to every clip's occluder seed (other occluders)")
     parser.add_argument("--no-timing", action="store_true", help="skip the timing")
+    parser.add_argument("--every", type=int, default=None, metavar="N",
+                        help="keyframes every N frames (default: the capture generator's, one every 0.5 s)")
+    parser.add_argument("--confidence", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a ConfidenceOptions field (a number), e.g. speed_scale=0")
+    parser.add_argument("--no-csrt", action="store_true", help="leave out OpenCV's CSRT (the slow part)")
     args = parser.parse_args(argv)
-    global OPTIONS
+    global OPTIONS, CONFIDENCE, KEY_EVERY, TRACKERS
+    if args.every is not None and args.every < 2:
+        print("--every: keyframes must be at least 2 frames apart")
+        return 2
+    KEY_EVERY = args.every
+    if args.no_csrt:
+        TRACKERS = ("ours", "linear")
+    conf = {}
+    for item in args.confidence:
+        name, _, value = item.partition("=")
+        if name not in {f.name for f in dataclasses.fields(ConfidenceOptions)}:
+            print(f"--confidence: {name!r} is not a ConfidenceOptions field")
+            return 2
+        try:
+            conf[name] = float(value)
+        except ValueError:
+            print(f"--confidence {name}: expected a number, got {value!r}")
+            return 2
+    CONFIDENCE = dataclasses.replace(ConfidenceOptions(), **conf)
+    if conf:
+        print(f"confidence: {conf}")
     import ast
-    import dataclasses
     overrides = {}
     for item in args.set:
         name, _, value = item.partition("=")

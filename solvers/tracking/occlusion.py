@@ -26,7 +26,8 @@ The confidence multiplies independent checks:
                 local check passes);
 ``speed``       the point's mean speed between the keyframes, in disc radii
                 per frame (a point that crosses most of its disc every frame
-                outruns the tracker: motion blur, large steps);
+                outruns the tracker: motion blur, large steps), over at least
+                ``speed_min_frames`` frames (closer keyframes keep it);
 ``neighbour``   a constant factor where one of the point's bones is hidden
                 (an occluder next to the point may have dragged it).
 
@@ -67,6 +68,17 @@ class ConfidenceOptions:
     speed_scale : float
         A point's mean speed between the keyframes, in disc radii per frame,
         at which the speed factor halves (0: off).
+    speed_min_frames : float
+        The speed is the point's travel between the keyframes over the
+        segment's frames, but over at least this many: a segment shorter than
+        that is checked on its travel.  A tracker that follows a fast point
+        over few frames from each keyframe stays on it, so closer keyframes
+        keep fast limbs (0: the speed per frame at any length, as before
+        session 30).  Measured (``benchmarks/tracking.py --no-csrt --every N``;
+        ``docs/design/tracking.md``, "Session 30"): keyframes every 6 frames,
+        positions withheld 28.0 -> 20.3 % clean, 38.2 -> 32.3 % occluded, no
+        more over 15 px; the DeepMimic run's 76 -> 55 %; the default 0.5 s
+        spacing (11-15 frames) unchanged.
     neighbour_hidden : float
         Factor on the confidence of a point at a frame where one of its
         bones is hidden (1: off).
@@ -79,6 +91,7 @@ class ConfidenceOptions:
     agreement_scale: float = 6.0
     disagreement_scale: float = 1.75
     speed_scale: float = 0.7
+    speed_min_frames: float = 11.0
     neighbour_hidden: float = 0.6
     min_confidence: float = 0.4
 
@@ -137,7 +150,10 @@ def point_confidence(model, result, options=ConfidenceOptions()):
     if options.speed_scale > 0 and T1 > 2:
         # a point that crosses most of its own disc every frame outruns the
         # kernel tracker (motion blur, large steps): add keyframes there
-        speed = np.linalg.norm(result.uv[-1] - result.uv[0], axis=1) / (T1 - 1)
+        # over a few frames from each keyframe the passes stay on a fast point: a short
+        # segment is judged on its travel (speed_min_frames), which closer keyframes cut
+        frames = max(T1 - 1, options.speed_min_frames)
+        speed = np.linalg.norm(result.uv[-1] - result.uv[0], axis=1) / frames
         scale = options.speed_scale * radius.mean(axis=0)
         conf[1:-1] *= 1.0 / (1.0 + (speed / scale) ** 8)[None]
     if options.neighbour_hidden != 1.0 and G:

@@ -194,6 +194,26 @@ def test_passes_that_part_ways_and_fast_points_are_lost():
     assert not lost.any()
 
 
+@pytest.mark.parametrize("T", [4, 6, 20])
+def test_a_fast_point_is_kept_between_close_keyframes_and_lost_between_far_ones(T):
+    """0.9 disc radii a frame: lost over 20 frames; over 4 or 6 frames its travel, judged
+    over speed_min_frames (11), is within reach; speed_min_frames 0 loses it at any length."""
+    model = build_model(["hip.L", "knee.L"])
+    t = np.arange(T + 1)[:, None, None] / T
+    start = np.array([[100.0, 100.0], [100.0, 150.0]])
+    uv = start + t * np.array([9.0 * T, 0.0])                 # 9 px a frame, radius 10
+    res = _result(uv, uv[1:-1].copy(), uv[1:-1].copy())
+    conf, lost = point_confidence(model, res)
+    assert lost[1:-1].all() == (T > 11) and lost[1:-1].any() == (T > 11)
+    conf0, lost0 = point_confidence(model, res, ConfidenceOptions(speed_min_frames=0.0))
+    assert lost0[1:-1].all()
+    if T <= 11:
+        # the factor is the speed check's at the travel over 11 frames
+        speed = 9.0 * T / 11.0 / 10.0
+        expected = 1.0 / (1.0 + (speed / 0.7) ** 8)
+        np.testing.assert_allclose(conf[1:-1], expected, rtol=1e-9)
+
+
 def test_a_hidden_bone_lowers_the_confidence_of_both_its_points():
     model = build_model(["hip.L", "knee.L"])
     T = 10
