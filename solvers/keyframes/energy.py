@@ -42,6 +42,7 @@ from .problem import (BONE_GROUP, HINT_CHILD_FARTHER, HINT_CHILD_NEARER, HINT_NO
                       LENGTH_GROUPS, N_GROUPS)
 
 __all__ = ["Weights", "SharedLayout", "Energy", "DEFAULT_GROUP_LENGTHS", "SOLE_DEFAULT", "sole_centre",
+           "stationary_pair_sigma", "STATIONARY_CHAIN_POWER",
            "standing_height_groups", "HEIGHT_GROUPS"]
 
 _P = names.POINT_INDEX
@@ -68,6 +69,24 @@ def sole_centre(sole_heights, scale, lift=0.0):
     return np.where(np.isfinite(sole_heights), sole_heights, scale * SOLE_DEFAULT + lift)
 
 
+# A stationary contact's rows tie consecutive keyframes, a chain: each of its n pairs gets
+# Weights.stationary / n ** STATIONARY_CHAIN_POWER.  With the full width on every pair the
+# chain let a planted foot walk away over many keyframes (a random walk: the place's spread
+# grew as sqrt(n)); the square root keeps the whole chain's drift at the width, however
+# many keyframes the contact spans.  Measured (session 30, docs/design/keyframes.md,
+# "Session 30"): table 1's recordings with keyframes every 12 / 6 frames, the spread of a
+# contact's places over its key poses up to 9.7 / 13.9 cm (2 / 14 phases over the
+# interpolation's 8 cm, each a contact_moves refusal) -> 7.4 / 6.8; benchmarks/keyframes.py --quick
+# --seeds 10 (at most two pairs a contact) 3.60 / 3.78 -> 3.61 / 3.76 cm.
+STATIONARY_CHAIN_POWER = 0.5
+
+
+def stationary_pair_sigma(width, n_pairs):
+    """Width (m) of each consecutive pair's stationary rows in a contact's chain of
+    ``n_pairs`` pairs (``STATIONARY_CHAIN_POWER``)."""
+    return float(width) / max(1, int(n_pairs)) ** STATIONARY_CHAIN_POWER
+
+
 def standing_height_groups(group_lengths, heel):
     """Standing height (m) of the rest pose from the group lengths and the heel sole."""
     return float(np.sum(np.asarray(group_lengths)[HEIGHT_GROUPS]) + heel)
@@ -79,7 +98,7 @@ class Weights:
 
     pixel: float = 1.0               # image term (per annotated point, per axis)
     ground: float = 0.02             # sole height above the ground (m): feet roll in contact
-    stationary: float = 0.03         # contact point drift between keyframes (m)
+    stationary: float = 0.03         # a contact point's drift over its keyframes (m; stationary_pair_sigma)
     distance: float = 5e-3           # distance contact (m)
     hint: float = 1e-3               # violation of a bone-direction hint (m)
     parallel_m: float = 0.02         # a "parallel" bone's ends differ in depth by less than this (m)
@@ -163,6 +182,8 @@ class Energy:
         self.dist_pts = np.array([c.points for c in problem.distance], int).reshape(-1, 2)
         st = [(k1, k2, c.point) for c in problem.stationary for k1, k2 in zip(c.keys[:-1], c.keys[1:])]
         self.sta = np.array(st, int).reshape(-1, 3)
+        self._sta_sig = np.array([stationary_pair_sigma(weights.stationary, len(c.keys) - 1)
+                                  for c in problem.stationary for _ in c.keys[1:]], float)
         # The stationary rows couple keyframes k1 < k2; contact ranges cover
         # consecutive keyframes, so the Gauss-Newton matrix is block-
         # tridiagonal plus the shared rows (lm.BlockArrow).
@@ -205,7 +226,7 @@ class Energy:
         Jacobians scattered to the keyframe by ``M``.  Only the stationary points' rows
         (``cols`` of the 54) take part.
         """
-        K, sig = self.K, self.w.stationary
+        K, sigs = self.K, self._sta_sig
         k1, k2, p = self.sta.T
         rows = 3 * p[:, None] + np.arange(3)                                   # (P, 3)
         cols = np.unique(rows)
@@ -215,6 +236,7 @@ class Energy:
         we = np.zeros((K - 1, nr))
         M = np.zeros((K * nr, 3 * P))
         for i in range(P):
+            sig = sigs[i]
             for c in range(3):
                 wd[k1[i], pos[i, c]] += 1.0 / sig ** 2
                 wd[k2[i], pos[i, c]] += 1.0 / sig ** 2
@@ -352,7 +374,7 @@ class Energy:
         if not len(self.sta):
             return np.zeros((0, 3))
         k1, k2, p = self.sta.T
-        return (X[k2, p] - X[k1, p]) / self.w.stationary
+        return (X[k2, p] - X[k1, p]) / self._sta_sig[:, None]
 
     def prior_terms(self, shared, jac=True):
         """Residuals (n,) and Jacobian (n, n_shared) of the priors on the shared parameters.
@@ -500,7 +522,7 @@ class Energy:
             nr = len(cols)
             gq += (dST @ (M @ rc.ravel()).reshape(K, nr, 1))[..., 0]
             if dXds is not None:
-                sig = self.w.stationary
+                sig = self._sta_sig[:, None, None]
                 Jsh = (dXds[k2[:, None], rows] - dXds[k1[:, None], rows]) / sig   # (P, 3, ns)
                 Jsh2 = Jsh.reshape(-1, ns)
                 C += dST @ (M @ Jsh2).reshape(K, nr, ns)
@@ -509,7 +531,7 @@ class Energy:
         elif len(self.sta):
             rc = self.cross_terms(X)                                              # (P, 3)
             cost += 0.5 * float(np.sum(rc * rc))
-            sig = self.w.stationary
+            sig = self._sta_sig[:, None, None]
             k1, k2, p = self.sta.T
             rows = 3 * p[:, None] + np.arange(3)                                   # (P, 3)
             J1 = -dXdq[k1[:, None], rows] / sig                                   # (P, 3, nq)
