@@ -111,13 +111,7 @@ def make_clip(label, source, first, n, azimuth, seed, folder):
     motion = motion.subclip(first, last)
     camera = scenes.static_camera(motion, WIDTH, HEIGHT, azimuth_deg=azimuth)
     out = Path(folder) / label.replace(" ", "_")
-    keyframes = None
-    if KEY_EVERY:
-        keyframes = list(range(motion.frame_start, motion.frame_end + 1, KEY_EVERY))
-        if motion.frame_end - keyframes[-1] >= 2:
-            keyframes.append(motion.frame_end)
-        else:       # the tracker needs a frame between keyframes: the last segment one longer
-            keyframes[-1] = motion.frame_end
+    keyframes = scenes.keyframes_every(motion, KEY_EVERY) if KEY_EVERY else None
     sc = scenes.make_scene(motion, camera, noise_px=0.0, out_dir=out, track_points=JOINTS, seed=seed,
                            keyframes=keyframes)
     return sc.capture_path, sc.ground_truth, read_video(sc.video_path)

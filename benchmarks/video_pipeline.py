@@ -27,9 +27,25 @@ under table 1's floor the run's recorded feet stand 2.5 cm above it, so its true
 poses hold a ball 2.8 cm above where the contact rests it in the next frame, and the
 run's rows would measure that instead.
 
-Measured (session 30, ``docs/design/tracking.md``, "Session 30"): the walk's tracker
-rows are within 0.6 cm of the perfect tracker's; the run's, with keyframes every 0.4 s,
-are no better than no tracks, as the tracker withholds most of its fast limbs.
+Measured (session 30, ``docs/design/tracking.md``, "Session 30"; seed 0, key poses true /
+estimated, cm):
+
+=====  =====  =====  =============  =============  =============
+motion every  lost   tracker        perfect        none
+=====  =====  =====  =============  =============  =============
+run    12     0.72   7.20 / 24.38   3.34 / 17.67   13.59 / 21.24
+run    6      0.60   3.79 / 15.93   2.65 / 13.39   4.45 / 17.00
+walk   12     0.19   2.00 / 8.62    1.51 / 6.60    2.96 / 7.35
+walk   6      0.06   1.30 / 7.00    0.89 / 6.97    1.42 / 7.41
+cmu    12     0.15   1.95 / 7.17    1.31 / 5.37    2.50 / 7.65
+cmu    6      0.07   1.03 / 9.66    0.78 / 8.28    1.05 / 10.09
+=====  =====  =====  =============  =============  =============
+
+On the walk and CMU's jumps the tracker gives most of what perfect tracks give; on the
+sprint it withholds most of the fast limbs.  The DeepMimic jump's rows with true key poses
+end ``contact_off_floor`` before solving at both spacings: a keyframe falls on a take-off
+frame whose ball the labels' toe-tip rule keeps in contact 6.6 cm above the floor, beyond
+what the model's toe roll reaches (``--floor lowest`` solves it).
 """
 
 import argparse
@@ -57,17 +73,6 @@ from solvers.tracking.pipeline import track_capture  # noqa: E402
 NOISE_PX = 2.0
 
 
-def keyframes_every(motion, every):
-    """Every ``every``-th frame from the first, and the last (the tracker needs a frame
-    between keyframes: a last gap of one frame makes the last segment one longer)."""
-    frames = list(range(motion.frame_start, motion.frame_end + 1, every))
-    if motion.frame_end - frames[-1] >= 2:
-        frames.append(motion.frame_end)
-    else:
-        frames[-1] = motion.frame_end
-    return frames
-
-
 def joint_error_cm(result, truth, frame_start):
     a = result.actors[0]
     X = forward_kinematics(a.dof_values, np.array([a.bone_lengths_m[b] for b in names.BONES]))
@@ -80,7 +85,7 @@ def run(name, every, seed, floor, folder):
     """Rows ``(tracks, keys) -> (error cm, status)`` and the tracker's lost fraction."""
     motion = table1.load(name, True, floor=floor)
     camera = table1.static_camera(motion)
-    keys = keyframes_every(motion, every)
+    keys = scenes.keyframes_every(motion, every)
     sc = scenes.make_scene(motion, camera, noise_px=NOISE_PX, keyframes=keys,
                            out_dir=os.path.join(folder, f"{name}_{every}_{seed}"),
                            track_points=list(table1.TRACKED), seed=seed)

@@ -31,7 +31,8 @@ from .evaldata import detect_ground_contacts, detect_hand_contacts, load_bvh, lo
 from .cameras import (CameraTrack, check_in_view, facing_direction, look_at, moving_camera,
                       orbit_camera, pan_tilt_zoom_camera, static_camera)
 from .projection import camera_depths, project, to_camera
-from .capture_builder import GroundTruth, bone_direction_labels, keyframe_frames, make_capture
+from .capture_builder import (GroundTruth, bone_direction_labels, keyframe_frames, keyframes_every,
+                              make_capture)
 from .render import VideoWriteError, body_capsules, point_visibility, render_background, render_frame, render_video
 from .scene import CAMERA_PRESETS, Scene, make_scene
 from .lines import wall_edges
@@ -42,7 +43,7 @@ __all__ = [
     "CameraTrack", "check_in_view", "facing_direction", "look_at", "moving_camera", "orbit_camera",
     "pan_tilt_zoom_camera", "static_camera",
     "camera_depths", "project", "to_camera",
-    "GroundTruth", "bone_direction_labels", "keyframe_frames", "make_capture",
+    "GroundTruth", "bone_direction_labels", "keyframe_frames", "keyframes_every", "make_capture",
     "VideoWriteError", "body_capsules", "point_visibility", "render_background", "render_frame",
     "render_video",
     "CAMERA_PRESETS", "Scene", "make_scene", "wall_edges",

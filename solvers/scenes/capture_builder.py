@@ -86,6 +86,23 @@ def default_keyframe_count(motion, spacing_s=0.5):
     return max(2, int(round(motion.duration / spacing_s)) + 1)
 
 
+def keyframes_every(motion, step):
+    """Every ``step``-th frame of ``motion`` from its first, and its last (list of int).
+
+    The tracker needs a frame between keyframes: where the last gap would be one frame the
+    last keyframe moves to the last frame instead (the last segment one frame longer).
+    """
+    step = int(step)
+    if step < 2:
+        raise ValueError(f"step: keyframes must be at least 2 frames apart, got {step}")
+    frames = list(range(motion.frame_start, motion.frame_end + 1, step))
+    if motion.frame_end - frames[-1] >= 2:
+        frames.append(motion.frame_end)
+    else:
+        frames[-1] = motion.frame_end
+    return frames
+
+
 def keyframe_frames(motion, keyframes=None):
     """Keyframe numbers from a count, an explicit list, or the default.
 

@@ -350,6 +350,18 @@ def test_capture_bad_input(jump, walk):
         make_capture(jump, moving, track_points=["knee"])
 
 
+def test_keyframes_every_step_keep_a_frame_between_the_last_two(jump):
+    from solvers.scenes import keyframes_every
+    first, last = jump.frame_start, jump.frame_end
+    for step in (2, 5, 6, 12):
+        k = keyframes_every(jump, step)
+        assert k[0] == first and k[-1] == last
+        gaps = np.diff(k)
+        assert (gaps[:-1] == step).all() and 2 <= gaps[-1] <= step + 1
+    with pytest.raises(ValueError, match="step"):
+        keyframes_every(jump, 1)
+
+
 # ---------------------------------------------------------------------------
 # video
 
