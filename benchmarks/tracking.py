@@ -7,14 +7,16 @@ Run from the repository root::
     .venv/bin/python benchmarks/tracking.py --timing     # only the 10 joints x 20 frames timing
     .venv/bin/python benchmarks/tracking.py --set init=linear --set lambda_length=0   # ablations
     .venv/bin/python benchmarks/tracking.py --extra --occlusion-seed 100   # held-out clips, occluders
+    .venv/bin/python benchmarks/tracking.py --no-timing --no-csrt --every 6   # keyframes 6 frames apart
+    .venv/bin/python benchmarks/tracking.py --confidence speed_min_frames=0   # a ConfidenceOptions field
 
 Videos: recorded motion from ``../shared/evaldata`` (skipped when absent) -
 three 2 s excerpts of CMU 01_01 (forward jumps, turning; three camera
 azimuths) and the DeepMimic run cycle - resampled to 30 fps and rendered by
 :func:`solvers.scenes.render_video` (textured, shaded capsule body, brick set,
 motion blur, sensor noise) at 640 x 360 from a static camera that frames the
-clip.  Keyframes are the capture generator's default (one every 0.5 s) with
-exact annotations; the tracked joints are the ten limb joints (hips, knees,
+clip.  Keyframes are the capture generator's default (one every 0.5 s; ``--every N``:
+one every N frames) with exact annotations; the tracked joints are the ten limb joints (hips, knees,
 ankles, elbows, wrists).  Errors are against the noise-free projections of
 the recorded joints, self-occluded joints included.
 
