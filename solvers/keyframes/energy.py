@@ -76,8 +76,9 @@ def sole_centre(sole_heights, scale, lift=0.0):
 # many keyframes the contact spans.  Measured (session 30, docs/design/keyframes.md,
 # "Session 30"): table 1's recordings with keyframes every 12 / 6 frames, the spread of a
 # contact's places over its key poses up to 9.7 / 13.9 cm (2 / 14 phases over the
-# interpolation's 8 cm, each a contact_moves refusal) -> 7.4 / 6.8; benchmarks/keyframes.py --quick
-# --seeds 10 (at most two pairs a contact) 3.60 / 3.78 -> 3.61 / 3.76 cm.
+# interpolation's 8 cm, each a contact_moves refusal) -> 7.4 / 6.8 cm;
+# benchmarks/keyframes.py --quick --seeds 10 (at most two pairs a contact) 3.60 / 3.78 ->
+# 3.61 / 3.76 cm.
 STATIONARY_CHAIN_POWER = 0.5
 
 

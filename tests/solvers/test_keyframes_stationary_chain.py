@@ -61,14 +61,13 @@ def test_many_keyframes_on_a_planted_foot_leave_it_where_the_interpolation_accep
     """CMU 01_01's first stance (frames 1-54) under five keyframes 12 frames apart: with the
     full width on every pair the key poses put the left ankle 9.7 cm apart, and the
     interpolation refused them (contact_moves, over its 8 cm)."""
-    os.environ.setdefault("VIDEOMOCAP_EVALDATA", str(EVALDATA))
     from benchmarks import interpolation as table1
     from solvers.interpolation import problem as pr
 
     motion = table1.load("cmu", True)
     camera = table1.static_camera(motion)
-    doc, _ = scenes.make_capture(motion, camera, keyframes=scenes.keyframes_every(motion, 12), noise_px=2.0,
-                                 track_points=list(table1.TRACKED), seed=0)
+    doc, _ = scenes.make_capture(motion, camera, keyframes=scenes.keyframes_every(motion, 12),
+                                 noise_px=2.0, track_points=list(table1.TRACKED), seed=0)
     capture = parse_capture(doc)
     kr = stages.get_stage("keyframes")(capture, Log())
     ka = kr.actors[0]
