@@ -36,7 +36,7 @@ motion every  lost   tracker        perfect        none
 run    12     0.72   7.20 / 24.38   3.34 / 17.67   13.59 / 21.24
 run    6      0.60   3.79 / 15.93   2.65 / 13.39   4.45 / 17.00
 walk   12     0.19   2.00 / 8.62    1.51 / 6.60    2.96 / 7.35
-walk   6      0.06   1.30 / 7.00    0.89 / 6.97    1.42 / 7.41
+walk   6      0.06   1.30 / 7.07    0.89 / 6.67    1.42 / 7.33
 cmu    12     0.15   1.95 / 7.17    1.31 / 5.37    2.50 / 7.65
 cmu    6      0.07   1.03 / 9.66    0.78 / 8.28    1.05 / 10.09
 =====  =====  =====  =============  =============  =============
@@ -52,7 +52,6 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +81,7 @@ def joint_error_cm(result, truth, frame_start):
 
 
 def run(name, every, seed, floor, folder):
-    """Rows ``(tracks, keys) -> (error cm, status)`` and the tracker's lost fraction."""
+    """The tracker's lost fraction and the rows ``(tracks, keys) -> (error cm, status)``."""
     motion = table1.load(name, True, floor=floor)
     camera = table1.static_camera(motion)
     keys = scenes.keyframes_every(motion, every)
@@ -91,9 +90,7 @@ def run(name, every, seed, floor, folder):
                            track_points=list(table1.TRACKED), seed=seed)
     truth = sc.ground_truth
     bare = load_capture(sc.capture_path)
-    t0 = time.perf_counter()
     tracked = track_capture(bare, Log())
-    t_track = time.perf_counter() - t0
     obs = tracked.actors[0].observations
     reported = int(sum(1 for s in obs.source if s == "track"))
     possible = (keys[-1] - keys[0] + 1 - len(keys)) * len(table1.TRACKED)
@@ -109,8 +106,7 @@ def run(name, every, seed, floor, folder):
                 kr = stages.get_stage("keyframes")(capture, Log())
             res = interpolate(capture, kr, Log(), pr.Settings())
             rows[tracks, kind] = joint_error_cm(res, truth, motion.frame_start)
-    return {"keys": keys, "frames": motion.n_frames, "lost": 1.0 - reported / max(possible, 1),
-            "track_s": t_track, "rows": rows}
+    return 1.0 - reported / max(possible, 1), rows
 
 
 def main(argv=None):
@@ -138,13 +134,13 @@ def main(argv=None):
         for name in args.motions.split(","):
             for every in args.every:
                 for seed in args.seeds:
-                    r = run(name, every, seed, args.floor, folder)
+                    lost, rows = run(name, every, seed, args.floor, folder)
                     cells = []
                     for t in ("tracker", "perfect", "none"):
                         for k in ("true", "estimated"):
-                            e, status = r["rows"][t, k]
+                            e, status = rows[t, k]
                             cells.append(f"{e:6.2f}" + ("" if status == "converged" else f" {status[:11]}"))
-                    print(f"{name:<6} {every:>5} {seed:>4} {r['lost']:5.2f} | "
+                    print(f"{name:<6} {every:>5} {seed:>4} {lost:5.2f} | "
                           + " | ".join(f"{c:>18}" for c in cells), flush=True)
     return 0
 
